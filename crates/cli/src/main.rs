@@ -1,0 +1,39 @@
+//! The `geoff3d` command line. Each subcommand lives in its own module under `commands/`;
+//! this file only parses arguments and reports errors.
+
+mod commands;
+mod progress;
+
+use clap::{Parser, Subcommand};
+
+#[derive(Parser)]
+#[command(name = "geoff3d", version, about = "Large-scale UAV mapping with feed-forward 3D reconstruction (GeoFF3D + SLRF)")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Read a scene and plan its SLRF chunks (footprints, tree, seams, order).
+    Plan(commands::plan::PlanArgs),
+    /// Benchmarks that print tables (not tests).
+    #[command(subcommand)]
+    Bench(commands::bench::BenchCommand),
+}
+
+fn main() {
+    tracing_subscriber::fmt()
+        .with_env_filter(tracing_subscriber::EnvFilter::try_from_env("GEOFF3D_LOG").unwrap_or_else(|_| "warn".into()))
+        .with_writer(std::io::stderr)
+        .init();
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Plan(args) => commands::plan::run(args),
+        Command::Bench(cmd) => commands::bench::run(cmd),
+    };
+    if let Err(err) = result {
+        eprintln!("error: {err:#}");
+        std::process::exit(1);
+    }
+}

@@ -1,0 +1,109 @@
+//! Robust statistics on f64 samples. Quantiles interpolate linearly between order statistics
+//! (numpy's default), so results match the reference tools exactly. Non-finite values are
+//! ignored.
+
+/// Finite values of `xs`, sorted ascending.
+pub fn sorted_finite(xs: &[f64]) -> Vec<f64> {
+    let mut v: Vec<f64> = xs.iter().copied().filter(|x| x.is_finite()).collect();
+    v.sort_by(|a, b| a.total_cmp(b));
+    v
+}
+
+/// Quantile `q ∈ [0, 1]` of an ascending slice (linear interpolation). `None` when empty.
+pub fn quantile_sorted(sorted: &[f64], q: f64) -> Option<f64> {
+    if sorted.is_empty() {
+        return None;
+    }
+    let q = q.clamp(0.0, 1.0);
+    let pos = q * (sorted.len() - 1) as f64;
+    let lo = pos.floor() as usize;
+    let hi = pos.ceil() as usize;
+    let frac = pos - lo as f64;
+    Some(sorted[lo] + (sorted[hi] - sorted[lo]) * frac)
+}
+
+/// Quantile of the finite values of `xs`.
+pub fn quantile(xs: &[f64], q: f64) -> Option<f64> {
+    quantile_sorted(&sorted_finite(xs), q)
+}
+
+/// Median of the finite values of `xs`.
+pub fn median(xs: &[f64]) -> Option<f64> {
+    quantile(xs, 0.5)
+}
+
+/// Mean of the finite values of `xs`.
+pub fn mean(xs: &[f64]) -> Option<f64> {
+    let (sum, n) = xs.iter().filter(|x| x.is_finite()).fold((0.0, 0usize), |(s, n), x| (s + x, n + 1));
+    (n > 0).then(|| sum / n as f64)
+}
+
+/// Root mean square of the finite values of `xs`.
+pub fn rms(xs: &[f64]) -> Option<f64> {
+    let (sum, n) =
+        xs.iter().filter(|x| x.is_finite()).fold((0.0, 0usize), |(s, n), x| (s + x * x, n + 1));
+    (n > 0).then(|| (sum / n as f64).sqrt())
+}
+
+/// Median absolute deviation from the median.
+pub fn mad(xs: &[f64]) -> Option<f64> {
+    let m = median(xs)?;
+    let dev: Vec<f64> = xs.iter().filter(|x| x.is_finite()).map(|x| (x - m).abs()).collect();
+    median(&dev)
+}
+
+/// Quantile of f32 samples (confidence maps), computed in f64. Uses selection, O(n).
+pub fn quantile_f32(xs: &[f32], q: f64) -> Option<f32> {
+    let mut v: Vec<f32> = xs.iter().copied().filter(|x| x.is_finite()).collect();
+    if v.is_empty() {
+        return None;
+    }
+    let pos = q.clamp(0.0, 1.0) * (v.len() - 1) as f64;
+    let lo = pos.floor() as usize;
+    let frac = pos - lo as f64;
+    let (_, lo_val, upper) = v.select_nth_unstable_by(lo, |a, b| a.total_cmp(b));
+    let lo_val = *lo_val as f64;
+    let hi_val = if frac > 0.0 {
+        upper.iter().copied().fold(f32::INFINITY, f32::min) as f64
+    } else {
+        lo_val
+    };
+    Some((lo_val + (hi_val - lo_val) * frac) as f32)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    #[test]
+    fn matches_numpy_linear_quantiles() {
+        let xs = [3.0, 1.0, 4.0, 1.0, 5.0, 9.0, 2.0, 6.0];
+        // numpy.quantile(xs, [0, .25, .5, .9, 1]) = [1, 1.75, 3.5, 6.9, 9]
+        assert_eq!(quantile(&xs, 0.0), Some(1.0));
+        assert!((quantile(&xs, 0.25).unwrap() - 1.75).abs() < 1e-12);
+        assert!((median(&xs).unwrap() - 3.5).abs() < 1e-12);
+        assert!((quantile(&xs, 0.9).unwrap() - 6.9).abs() < 1e-12);
+        assert_eq!(quantile(&xs, 1.0), Some(9.0));
+        assert_eq!(median(&[]), None);
+        assert_eq!(median(&[f64::NAN, 2.0]), Some(2.0));
+        assert!((rms(&[3.0, 4.0]).unwrap() - 12.5f64.sqrt()).abs() < 1e-12);
+        assert_eq!(mad(&[1.0, 2.0, 3.0, 4.0, 100.0]), Some(1.0));
+    }
+
+    proptest! {
+        #[test]
+        fn f32_selection_agrees_with_sort(xs in prop::collection::vec(-1e3f32..1e3, 1..200), q in 0.0f64..1.0) {
+            let as64: Vec<f64> = xs.iter().map(|&x| x as f64).collect();
+            let a = quantile(&as64, q).unwrap();
+            let b = quantile_f32(&xs, q).unwrap() as f64;
+            prop_assert!((a - b).abs() < 1e-3 * (1.0 + a.abs()));
+        }
+
+        #[test]
+        fn quantile_is_monotone(xs in prop::collection::vec(-1e3f64..1e3, 1..100), a in 0.0f64..1.0, b in 0.0f64..1.0) {
+            let (lo, hi) = if a < b { (a, b) } else { (b, a) };
+            prop_assert!(quantile(&xs, lo).unwrap() <= quantile(&xs, hi).unwrap());
+        }
+    }
+}
