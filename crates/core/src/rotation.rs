@@ -65,6 +65,19 @@ pub fn yaw_pitch_roll_deg_from_c2w(r: &Mat3) -> (f64, f64, f64) {
     (yaw.to_degrees(), pitch.to_degrees(), roll.to_degrees())
 }
 
+/// Camera-to-world rotation of a camera fixed nadir to an airframe whose attitude is `heading`
+/// (clockwise from north), `pitch` (nose up positive) and `roll` (right wing down positive), in
+/// degrees (aerospace Z-Y-X order). The image top points to the aircraft's nose, so at zero
+/// pitch and roll this equals the gimbal rotation with pitch −90 and the same yaw.
+pub fn c2w_from_airframe_nadir_camera_deg(heading: f64, pitch: f64, roll: f64) -> Mat3 {
+    // Body axes (forward, right, down) in ENU at heading 0: north, east, down.
+    let body_to_enu = Mat3::new(0.0, 1.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, -1.0);
+    let attitude = rot_z(heading.to_radians()) * rot_y(pitch.to_radians()) * rot_x(roll.to_radians());
+    // Camera axes in body coordinates: x = right, y = backward (image down), z = down.
+    let camera_in_body = Mat3::new(0.0, -1.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0);
+    body_to_enu * attitude * camera_in_body
+}
+
 /// Closest rotation to `m` in the Frobenius sense (SVD projection with reflection fix).
 pub fn project_to_so3(m: &Mat3) -> Mat3 {
     let svd = m.svd(true, true);
@@ -127,6 +140,21 @@ mod tests {
     fn positive_roll_lowers_the_right_side() {
         let r = c2w_from_yaw_pitch_roll_deg(0.0, 0.0, 10.0);
         assert!(r.column(0).z < 0.0);
+    }
+
+    #[test]
+    fn airframe_nadir_camera_matches_gimbal_nadir_when_level() {
+        for h in [0.0, 37.0, -120.0] {
+            let a = c2w_from_airframe_nadir_camera_deg(h, 0.0, 0.0);
+            let b = c2w_from_yaw_pitch_roll_deg(h, -90.0, 0.0);
+            assert!((a - b).norm() < 1e-12);
+        }
+        // Nose up turns the belly, and the nadir camera's optical axis, forwards.
+        let up = c2w_from_airframe_nadir_camera_deg(0.0, 10.0, 0.0);
+        assert!(up.column(2).y > 0.0);
+        // Right wing down tilts the optical axis to the left (west when flying north).
+        let rolled = c2w_from_airframe_nadir_camera_deg(0.0, 0.0, 10.0);
+        assert!(rolled.column(2).x < 0.0);
     }
 
     #[test]

@@ -184,4 +184,4 @@ impl Scene {
     }
 }
 
-pub use crate::scene_load::load_scene;
+pub use crate::scene_load::{load_scene, load_scene_with, LoadOptions, MIN_IMAGE_SIDE};
