@@ -17,9 +17,16 @@ struct Cli {
 enum Command {
     /// Read a scene and plan its SLRF chunks (footprints, tree, seams, order).
     Plan(commands::plan::PlanArgs),
+    /// Generate a simulated UAV scene (block or corridor) with exact ground truth.
+    Synth(commands::synth::SynthArgs),
     /// Benchmarks that print tables (not tests).
     #[command(subcommand)]
     Bench(commands::bench::BenchCommand),
+    /// Score a reconstruction against ground truth (point, pose and seam metrics).
+    Eval(commands::eval::EvalArgs),
+    /// Inspect checkpoints and run the networks on named tensors.
+    #[command(subcommand)]
+    Weights(commands::weights::WeightsCommand),
 }
 
 fn main() {
@@ -30,7 +37,10 @@ fn main() {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Plan(args) => commands::plan::run(args),
+        Command::Synth(args) => commands::synth::run(args),
         Command::Bench(cmd) => commands::bench::run(cmd),
+        Command::Eval(args) => commands::eval::run(args),
+        Command::Weights(cmd) => commands::weights::run(cmd),
     };
     if let Err(err) = result {
         eprintln!("error: {err:#}");

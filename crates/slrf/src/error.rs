@@ -1,0 +1,13 @@
+//! Typed errors of SLRF.
+
+#[derive(Debug, thiserror::Error)]
+pub enum SlrfError {
+    #[error("scene has {0} usable views; at least 2 are needed to plan")]
+    TooFewViews(usize),
+    #[error("all {0} usable views are at one point: footprints cannot be separated")]
+    AllViewsAtOnePoint(usize),
+    #[error("invalid setting: {0}")]
+    Setting(String),
+    #[error(transparent)]
+    Io(#[from] geoff3d_io::IoError),
+}
