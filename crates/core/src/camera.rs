@@ -17,7 +17,14 @@ pub struct Pinhole {
 
 impl Pinhole {
     pub fn new(fx: f64, fy: f64, cx: f64, cy: f64, width: u32, height: u32) -> Self {
-        Self { fx, fy, cx, cy, width, height }
+        Self {
+            fx,
+            fy,
+            cx,
+            cy,
+            width,
+            height,
+        }
     }
 
     /// A camera with the principal point at the image centre and the given horizontal field of
@@ -51,7 +58,10 @@ impl Pinhole {
         if !(p_cam.z > 0.0) {
             return None;
         }
-        Some((self.fx * p_cam.x / p_cam.z + self.cx, self.fy * p_cam.y / p_cam.z + self.cy))
+        Some((
+            self.fx * p_cam.x / p_cam.z + self.cx,
+            self.fy * p_cam.y / p_cam.z + self.cy,
+        ))
     }
 
     /// Camera-frame point at z-depth `z` through the centre of pixel (u, v).
@@ -64,11 +74,20 @@ impl Pinhole {
     pub fn resized(&self, width: u32, height: u32) -> Pinhole {
         let sx = width as f64 / self.width as f64;
         let sy = height as f64 / self.height as f64;
-        Pinhole::new(self.fx * sx, self.fy * sy, self.cx * sx, self.cy * sy, width, height)
+        Pinhole::new(
+            self.fx * sx,
+            self.fy * sy,
+            self.cx * sx,
+            self.cy * sy,
+            width,
+            height,
+        )
     }
 
     pub fn is_valid(&self) -> bool {
-        [self.fx, self.fy, self.cx, self.cy].iter().all(|v| v.is_finite())
+        [self.fx, self.fy, self.cx, self.cy]
+            .iter()
+            .all(|v| v.is_finite())
             && self.fx > 0.0
             && self.fy > 0.0
             && self.width > 0
@@ -81,7 +100,11 @@ impl Pinhole {
 /// (never below one patch).
 pub fn working_size(width: u32, height: u32, max_side: u32, patch: u32) -> (u32, u32) {
     let longest = width.max(height).max(1) as f64;
-    let scale = if longest > max_side as f64 { max_side as f64 / longest } else { 1.0 };
+    let scale = if longest > max_side as f64 {
+        max_side as f64 / longest
+    } else {
+        1.0
+    };
     let round_down = |x: u32| -> u32 {
         let scaled = (x as f64 * scale).round() as u32;
         ((scaled / patch) * patch).max(patch)
@@ -111,7 +134,9 @@ mod tests {
         assert!((cam.hfov_deg() - 60.0).abs() < 1e-10);
         let small = cam.resized(320, 120);
         assert_eq!((small.width, small.height), (320, 120));
-        assert!((small.fx - cam.fx * 0.5).abs() < 1e-12 && (small.fy - cam.fy * 0.25).abs() < 1e-12);
+        assert!(
+            (small.fx - cam.fx * 0.5).abs() < 1e-12 && (small.fy - cam.fy * 0.25).abs() < 1e-12
+        );
         assert!((small.hfov_deg() - 60.0).abs() < 1e-10);
     }
 

@@ -23,7 +23,11 @@ impl Default for GaSim {
 
 impl GaSim {
     pub fn identity() -> Self {
-        Self { s: 1.0, yaw: 0.0, t: Vec3::zeros() }
+        Self {
+            s: 1.0,
+            yaw: 0.0,
+            t: Vec3::zeros(),
+        }
     }
 
     pub fn new(s: f64, yaw: f64, t: Vec3) -> Self {
@@ -50,7 +54,11 @@ impl GaSim {
 
     pub fn inverse(&self) -> GaSim {
         let inv_s = 1.0 / self.s;
-        GaSim { s: inv_s, yaw: wrap_angle(-self.yaw), t: -(inv_s * (rot_z(-self.yaw) * self.t)) }
+        GaSim {
+            s: inv_s,
+            yaw: wrap_angle(-self.yaw),
+            t: -(inv_s * (rot_z(-self.yaw) * self.t)),
+        }
     }
 
     pub fn to_sim3(&self) -> Sim3 {
@@ -80,7 +88,11 @@ mod tests {
     use proptest::prelude::*;
 
     fn gasim_strategy() -> impl Strategy<Value = GaSim> {
-        (0.05f64..20.0, -10.0f64..10.0, prop::array::uniform3(-1e3f64..1e3))
+        (
+            0.05f64..20.0,
+            -10.0f64..10.0,
+            prop::array::uniform3(-1e3f64..1e3),
+        )
             .prop_map(|(s, y, t)| GaSim::new(s, y, Vec3::from(t)))
     }
 

@@ -41,7 +41,11 @@ impl Geodetic {
         let (sl, cl) = self.lat.to_radians().sin_cos();
         let (so, co) = self.lon.to_radians().sin_cos();
         let n = WGS84_A / (1.0 - e2() * sl * sl).sqrt();
-        Ecef(Vec3::new((n + self.h) * cl * co, (n + self.h) * cl * so, (n * (1.0 - e2()) + self.h) * sl))
+        Ecef(Vec3::new(
+            (n + self.h) * cl * co,
+            (n + self.h) * cl * so,
+            (n * (1.0 - e2()) + self.h) * sl,
+        ))
     }
 }
 
@@ -69,7 +73,9 @@ impl Ecef {
         let pp = f / (3.0 * k * k * g * g);
         let q = (1.0 + 2.0 * e2 * e2 * pp).sqrt();
         let r0 = -(pp * e2 * p) / (1.0 + q)
-            + (0.5 * a * a * (1.0 + 1.0 / q) - pp * (1.0 - e2) * z * z / (q * (1.0 + q)) - 0.5 * pp * p * p)
+            + (0.5 * a * a * (1.0 + 1.0 / q)
+                - pp * (1.0 - e2) * z * z / (q * (1.0 + q))
+                - 0.5 * pp * p * p)
                 .max(0.0)
                 .sqrt();
         let u = ((p - e2 * r0).powi(2) + z * z).sqrt();
@@ -95,7 +101,11 @@ impl EnuFrame {
         let (sl, cl) = origin.lat.to_radians().sin_cos();
         let (so, co) = origin.lon.to_radians().sin_cos();
         let ecef_to_enu = Mat3::new(-so, co, 0.0, -sl * co, -sl * so, cl, cl * co, cl * so, sl);
-        Self { origin, origin_ecef: origin.to_ecef().0, ecef_to_enu }
+        Self {
+            origin,
+            origin_ecef: origin.to_ecef().0,
+            ecef_to_enu,
+        }
     }
 
     pub fn ecef_to_enu(&self, p: &Ecef) -> Vec3 {

@@ -6,6 +6,9 @@
 //! camera-to-world with OpenCV camera axes; intrinsics in pixels; pixel (u, v) has its centre at
 //! (u + 0.5, v + 0.5); depth is z-depth in metres with 0 = invalid; all geometry in f64.
 
+// `!(x > 0.0)` is deliberate: unlike `x <= 0.0` it is also true for NaN, which must be refused.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
+
 pub mod camera;
 pub mod gasim;
 pub mod geodesy;

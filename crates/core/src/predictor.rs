@@ -24,7 +24,11 @@ pub struct Map2 {
 
 impl Map2 {
     pub fn zeros(width: u32, height: u32) -> Self {
-        Self { width, height, data: vec![0.0; width as usize * height as usize] }
+        Self {
+            width,
+            height,
+            data: vec![0.0; width as usize * height as usize],
+        }
     }
 
     pub fn get(&self, u: u32, v: u32) -> f32 {

@@ -69,8 +69,14 @@ mod tests {
 
     #[test]
     fn streams_are_reproducible_and_distinct() {
-        let a: Vec<u64> = (0..4).map(|_| 0).scan(rng_for(7, Stage::Predictor, 3), |r, _: u64| Some(r.gen())).collect();
-        let b: Vec<u64> = (0..4).map(|_| 0).scan(rng_for(7, Stage::Predictor, 3), |r, _: u64| Some(r.gen())).collect();
+        let a: Vec<u64> = (0..4)
+            .map(|_| 0)
+            .scan(rng_for(7, Stage::Predictor, 3), |r, _: u64| Some(r.gen()))
+            .collect();
+        let b: Vec<u64> = (0..4)
+            .map(|_| 0)
+            .scan(rng_for(7, Stage::Predictor, 3), |r, _: u64| Some(r.gen()))
+            .collect();
         assert_eq!(a, b);
         let c: u64 = rng_for(7, Stage::Predictor, 4).gen();
         let d: u64 = rng_for(7, Stage::Fusion, 3).gen();

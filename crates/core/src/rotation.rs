@@ -72,7 +72,8 @@ pub fn yaw_pitch_roll_deg_from_c2w(r: &Mat3) -> (f64, f64, f64) {
 pub fn c2w_from_airframe_nadir_camera_deg(heading: f64, pitch: f64, roll: f64) -> Mat3 {
     // Body axes (forward, right, down) in ENU at heading 0: north, east, down.
     let body_to_enu = Mat3::new(0.0, 1.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, -1.0);
-    let attitude = rot_z(heading.to_radians()) * rot_y(pitch.to_radians()) * rot_x(roll.to_radians());
+    let attitude =
+        rot_z(heading.to_radians()) * rot_y(pitch.to_radians()) * rot_x(roll.to_radians());
     // Camera axes in body coordinates: x = right, y = backward (image down), z = down.
     let camera_in_body = Mat3::new(0.0, -1.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0);
     body_to_enu * attitude * camera_in_body
@@ -159,7 +160,11 @@ mod tests {
 
     #[test]
     fn attitude_round_trip() {
-        for &(y, p, r) in &[(10.0, -60.0, 3.0), (-170.0, -89.0, 0.5), (45.0, 20.0, -30.0)] {
+        for &(y, p, r) in &[
+            (10.0, -60.0, 3.0),
+            (-170.0, -89.0, 0.5),
+            (45.0, 20.0, -30.0),
+        ] {
             let m = c2w_from_yaw_pitch_roll_deg(y, p, r);
             assert!(is_rotation(&m, 1e-12));
             let (y2, p2, r2) = yaw_pitch_roll_deg_from_c2w(&m);

@@ -18,7 +18,10 @@ impl Default for Se3 {
 
 impl Se3 {
     pub fn identity() -> Self {
-        Self { r: Mat3::identity(), t: Vec3::zeros() }
+        Self {
+            r: Mat3::identity(),
+            t: Vec3::zeros(),
+        }
     }
 
     pub fn new(r: Mat3, t: Vec3) -> Self {
@@ -28,7 +31,10 @@ impl Se3 {
     /// From a homogeneous 4×4 matrix; the bottom row is not checked (see `geoff3d-io` for the
     /// validating parser of camera files).
     pub fn from_matrix4(m: &Mat4) -> Self {
-        Self { r: m.fixed_view::<3, 3>(0, 0).into_owned(), t: m.fixed_view::<3, 1>(0, 3).into_owned() }
+        Self {
+            r: m.fixed_view::<3, 3>(0, 0).into_owned(),
+            t: m.fixed_view::<3, 1>(0, 3).into_owned(),
+        }
     }
 
     pub fn to_matrix4(&self) -> Mat4 {
@@ -50,12 +56,18 @@ impl Se3 {
 
     /// `self ∘ other`: apply `other` first.
     pub fn compose(&self, other: &Se3) -> Se3 {
-        Se3 { r: self.r * other.r, t: self.r * other.t + self.t }
+        Se3 {
+            r: self.r * other.r,
+            t: self.r * other.t + self.t,
+        }
     }
 
     pub fn inverse(&self) -> Se3 {
         let rt = self.r.transpose();
-        Se3 { r: rt, t: -(rt * self.t) }
+        Se3 {
+            r: rt,
+            t: -(rt * self.t),
+        }
     }
 
     pub fn apply(&self, p: &Vec3) -> Vec3 {
@@ -84,7 +96,10 @@ mod tests {
     use proptest::prelude::*;
 
     fn se3_strategy() -> impl Strategy<Value = Se3> {
-        (prop::array::uniform3(-3.0f64..3.0), prop::array::uniform3(-1e3f64..1e3))
+        (
+            prop::array::uniform3(-3.0f64..3.0),
+            prop::array::uniform3(-1e3f64..1e3),
+        )
             .prop_map(|(w, t)| Se3::new(exp_so3(&Vec3::from(w)), Vec3::from(t)))
     }
 

@@ -19,7 +19,11 @@ impl Default for Sim3 {
 
 impl Sim3 {
     pub fn identity() -> Self {
-        Self { s: 1.0, r: Mat3::identity(), t: Vec3::zeros() }
+        Self {
+            s: 1.0,
+            r: Mat3::identity(),
+            t: Vec3::zeros(),
+        }
     }
 
     pub fn new(s: f64, r: Mat3, t: Vec3) -> Self {
@@ -27,18 +31,30 @@ impl Sim3 {
     }
 
     pub fn from_se3(x: &Se3) -> Self {
-        Self { s: 1.0, r: x.r, t: x.t }
+        Self {
+            s: 1.0,
+            r: x.r,
+            t: x.t,
+        }
     }
 
     /// `self ∘ other`: apply `other` first.
     pub fn compose(&self, other: &Sim3) -> Sim3 {
-        Sim3 { s: self.s * other.s, r: self.r * other.r, t: self.s * (self.r * other.t) + self.t }
+        Sim3 {
+            s: self.s * other.s,
+            r: self.r * other.r,
+            t: self.s * (self.r * other.t) + self.t,
+        }
     }
 
     pub fn inverse(&self) -> Sim3 {
         let rt = self.r.transpose();
         let inv_s = 1.0 / self.s;
-        Sim3 { s: inv_s, r: rt, t: -(inv_s * (rt * self.t)) }
+        Sim3 {
+            s: inv_s,
+            r: rt,
+            t: -(inv_s * (rt * self.t)),
+        }
     }
 
     pub fn apply(&self, p: &Vec3) -> Vec3 {
@@ -48,7 +64,10 @@ impl Sim3 {
     /// Map a camera-to-world pose through the similarity: the centre moves with the full
     /// transform, the orientation with the rotation only (scale does not change axes).
     pub fn apply_pose(&self, c2w: &Se3) -> Se3 {
-        Se3 { r: self.r * c2w.r, t: self.apply(&c2w.t) }
+        Se3 {
+            r: self.r * c2w.r,
+            t: self.apply(&c2w.t),
+        }
     }
 
     pub fn to_matrix4(&self) -> Mat4 {
@@ -112,7 +131,11 @@ mod tests {
     use proptest::prelude::*;
 
     fn sim3_strategy() -> impl Strategy<Value = Sim3> {
-        (0.05f64..20.0, prop::array::uniform3(-3.0f64..3.0), prop::array::uniform3(-1e3f64..1e3))
+        (
+            0.05f64..20.0,
+            prop::array::uniform3(-3.0f64..3.0),
+            prop::array::uniform3(-1e3f64..1e3),
+        )
             .prop_map(|(s, w, t)| Sim3::new(s, exp_so3(&Vec3::from(w)), Vec3::from(t)))
     }
 

@@ -34,21 +34,30 @@ pub fn median(xs: &[f64]) -> Option<f64> {
 
 /// Mean of the finite values of `xs`.
 pub fn mean(xs: &[f64]) -> Option<f64> {
-    let (sum, n) = xs.iter().filter(|x| x.is_finite()).fold((0.0, 0usize), |(s, n), x| (s + x, n + 1));
+    let (sum, n) = xs
+        .iter()
+        .filter(|x| x.is_finite())
+        .fold((0.0, 0usize), |(s, n), x| (s + x, n + 1));
     (n > 0).then(|| sum / n as f64)
 }
 
 /// Root mean square of the finite values of `xs`.
 pub fn rms(xs: &[f64]) -> Option<f64> {
-    let (sum, n) =
-        xs.iter().filter(|x| x.is_finite()).fold((0.0, 0usize), |(s, n), x| (s + x * x, n + 1));
+    let (sum, n) = xs
+        .iter()
+        .filter(|x| x.is_finite())
+        .fold((0.0, 0usize), |(s, n), x| (s + x * x, n + 1));
     (n > 0).then(|| (sum / n as f64).sqrt())
 }
 
 /// Median absolute deviation from the median.
 pub fn mad(xs: &[f64]) -> Option<f64> {
     let m = median(xs)?;
-    let dev: Vec<f64> = xs.iter().filter(|x| x.is_finite()).map(|x| (x - m).abs()).collect();
+    let dev: Vec<f64> = xs
+        .iter()
+        .filter(|x| x.is_finite())
+        .map(|x| (x - m).abs())
+        .collect();
     median(&dev)
 }
 

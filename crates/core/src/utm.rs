@@ -24,7 +24,7 @@ impl UtmZone {
         if (56.0..64.0).contains(&lat) && (3.0..12.0).contains(&lon) {
             number = 32;
         }
-        if (72.0..=84.0).contains(&lat) && lon >= 0.0 && lon < 42.0 {
+        if (72.0..=84.0).contains(&lat) && (0.0..42.0).contains(&lon) {
             number = match lon {
                 l if l < 9.0 => 31,
                 l if l < 21.0 => 33,
@@ -32,7 +32,10 @@ impl UtmZone {
                 _ => 37,
             };
         }
-        UtmZone { number, north: lat >= 0.0 }
+        UtmZone {
+            number,
+            north: lat >= 0.0,
+        }
     }
 
     /// Central meridian (degrees).
@@ -48,7 +51,11 @@ impl UtmZone {
     /// OGC WKT (version 1) of the zone, as recorded in LAS files.
     pub fn wkt(&self) -> String {
         let hemi = if self.north { "N" } else { "S" };
-        let fnorth = if self.north { 0.0 } else { FALSE_NORTHING_SOUTH };
+        let fnorth = if self.north {
+            0.0
+        } else {
+            FALSE_NORTHING_SOUTH
+        };
         format!(
             "PROJCS[\"WGS 84 / UTM zone {n}{hemi}\",GEOGCS[\"WGS 84\",DATUM[\"WGS_1984\",SPHEROID[\"WGS 84\",6378137,298.257223563,AUTHORITY[\"EPSG\",\"7030\"]],AUTHORITY[\"EPSG\",\"6326\"]],PRIMEM[\"Greenwich\",0,AUTHORITY[\"EPSG\",\"8901\"]],UNIT[\"degree\",0.0174532925199433,AUTHORITY[\"EPSG\",\"9122\"]],AUTHORITY[\"EPSG\",\"4326\"]],PROJECTION[\"Transverse_Mercator\"],PARAMETER[\"latitude_of_origin\",0],PARAMETER[\"central_meridian\",{cm}],PARAMETER[\"scale_factor\",0.9996],PARAMETER[\"false_easting\",500000],PARAMETER[\"false_northing\",{fnorth}],UNIT[\"metre\",1,AUTHORITY[\"EPSG\",\"9001\"]],AXIS[\"Easting\",EAST],AXIS[\"Northing\",NORTH],AUTHORITY[\"EPSG\",\"{epsg}\"]]",
             n = self.number,
@@ -99,7 +106,12 @@ fn series() -> Series {
         20648693.0 / 638668800.0 * n6,
     ];
     let e = (WGS84_F * (2.0 - WGS84_F)).sqrt();
-    Series { a_rect, e, alpha, beta }
+    Series {
+        a_rect,
+        e,
+        alpha,
+        beta,
+    }
 }
 
 /// Project a geodetic position into its standard zone.
@@ -113,7 +125,8 @@ pub fn to_utm_in_zone(g: &Geodetic, zone: UtmZone) -> Utm {
     let s = series();
     let phi = g.lat.to_radians();
     let dlon = (g.lon - zone.central_meridian()).to_radians();
-    let dlon = (dlon + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI;
+    let dlon =
+        (dlon + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI;
     let sphi = phi.sin();
     let t = (sphi.atanh() - s.e * (s.e * sphi).atanh()).sinh();
     let xi_p = t.atan2(dlon.cos());
@@ -130,13 +143,21 @@ pub fn to_utm_in_zone(g: &Geodetic, zone: UtmZone) -> Utm {
     if !zone.north {
         northing += FALSE_NORTHING_SOUTH;
     }
-    Utm { zone, easting, northing }
+    Utm {
+        zone,
+        easting,
+        northing,
+    }
 }
 
 /// Inverse projection (ellipsoidal height is passed through unchanged).
 pub fn from_utm(u: &Utm, h: f64) -> Geodetic {
     let s = series();
-    let northing = if u.zone.north { u.northing } else { u.northing - FALSE_NORTHING_SOUTH };
+    let northing = if u.zone.north {
+        u.northing
+    } else {
+        u.northing - FALSE_NORTHING_SOUTH
+    };
     let xi = northing / (K0 * s.a_rect);
     let eta = (u.easting - FALSE_EASTING) / (K0 * s.a_rect);
     let mut xi_p = xi;
@@ -173,10 +194,22 @@ mod tests {
 
     #[test]
     fn zones_and_exceptions() {
-        assert_eq!(UtmZone::for_position(45.03, 7.62), UtmZone { number: 32, north: true });
+        assert_eq!(
+            UtmZone::for_position(45.03, 7.62),
+            UtmZone {
+                number: 32,
+                north: true
+            }
+        );
         assert_eq!(UtmZone::for_position(60.0, 5.0).number, 32); // Norway
         assert_eq!(UtmZone::for_position(78.0, 15.0).number, 33); // Svalbard
-        assert_eq!(UtmZone::for_position(-33.9, 151.2), UtmZone { number: 56, north: false });
+        assert_eq!(
+            UtmZone::for_position(-33.9, 151.2),
+            UtmZone {
+                number: 56,
+                north: false
+            }
+        );
         assert_eq!(UtmZone::for_position(45.0, 7.62).epsg(), 32632);
         assert_eq!(UtmZone::for_position(-1.0, -80.0).epsg(), 32717);
     }

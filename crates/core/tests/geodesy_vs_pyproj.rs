@@ -21,7 +21,11 @@ fn ecef_matches_proj() {
         let want = Vec3::new(f(&r["ecef"][0]), f(&r["ecef"][1]), f(&r["ecef"][2]));
         assert!((e - want).norm() < 1e-6, "{g:?}: {e:?} vs {want:?}");
         let back = Ecef(want).to_geodetic();
-        assert!((back.lat - g.lat).abs() < 1e-10 && (back.lon - g.lon).abs() < 1e-10 && (back.h - g.h).abs() < 1e-6);
+        assert!(
+            (back.lat - g.lat).abs() < 1e-10
+                && (back.lon - g.lon).abs() < 1e-10
+                && (back.h - g.h).abs() < 1e-6
+        );
     }
 }
 
@@ -33,9 +37,16 @@ fn utm_matches_proj_to_a_tenth_of_a_millimetre() {
             continue; // outside UTM's domain
         }
         let u = to_utm(&g);
-        assert_eq!(u.zone.epsg() as u64, r["utm_epsg"].as_u64().unwrap(), "{g:?}");
+        assert_eq!(
+            u.zone.epsg() as u64,
+            r["utm_epsg"].as_u64().unwrap(),
+            "{g:?}"
+        );
         let (e, n) = (f(&r["utm"][0]), f(&r["utm"][1]));
-        assert!((u.easting - e).abs() < 1e-4 && (u.northing - n).abs() < 1e-4, "{g:?}: {u:?} vs ({e}, {n})");
+        assert!(
+            (u.easting - e).abs() < 1e-4 && (u.northing - n).abs() < 1e-4,
+            "{g:?}: {u:?} vs ({e}, {n})"
+        );
         let back = from_utm(&u, g.h);
         assert!((back.lat - g.lat).abs() < 1e-9 && (back.lon - g.lon).abs() < 1e-9);
     }

@@ -24,7 +24,10 @@ pub struct CamFile {
 }
 
 fn numbers(line: &str) -> Option<Vec<f64>> {
-    let toks: Vec<&str> = line.split(|c: char| c.is_whitespace() || c == ',').filter(|t| !t.is_empty()).collect();
+    let toks: Vec<&str> = line
+        .split(|c: char| c.is_whitespace() || c == ',')
+        .filter(|t| !t.is_empty())
+        .collect();
     if toks.is_empty() {
         return None;
     }
@@ -33,18 +36,35 @@ fn numbers(line: &str) -> Option<Vec<f64>> {
 
 /// Parse the text of a camera file. `path` is used in error messages only.
 pub fn parse_cam(text: &str, path: &Path) -> Result<CamFile> {
-    let lines: Vec<(usize, &str)> =
-        text.lines().enumerate().map(|(i, l)| (i + 1, l.trim())).filter(|(_, l)| !l.is_empty()).collect();
-    let find = |key: &str| lines.iter().position(|(_, l)| l.to_ascii_lowercase().starts_with(key));
+    let lines: Vec<(usize, &str)> = text
+        .lines()
+        .enumerate()
+        .map(|(i, l)| (i + 1, l.trim()))
+        .filter(|(_, l)| !l.is_empty())
+        .collect();
+    let find = |key: &str| {
+        lines
+            .iter()
+            .position(|(_, l)| l.to_ascii_lowercase().starts_with(key))
+    };
     let read_rows = |start: usize, rows: usize, cols: usize, what: &str| -> Result<Vec<f64>> {
         let mut out = Vec::with_capacity(rows * cols);
         for r in 0..rows {
             let Some(&(ln, l)) = lines.get(start + 1 + r) else {
-                return Err(IoError::format(path, format!("{what}: expected {rows} rows, file ends")));
+                return Err(IoError::format(
+                    path,
+                    format!("{what}: expected {rows} rows, file ends"),
+                ));
             };
-            let nums = numbers(l).ok_or_else(|| IoError::line(path, ln, format!("{what}: not a row of numbers: {l:?}")))?;
+            let nums = numbers(l).ok_or_else(|| {
+                IoError::line(path, ln, format!("{what}: not a row of numbers: {l:?}"))
+            })?;
             if nums.len() != cols {
-                return Err(IoError::line(path, ln, format!("{what}: expected {cols} numbers, found {}", nums.len())));
+                return Err(IoError::line(
+                    path,
+                    ln,
+                    format!("{what}: expected {cols} numbers, found {}", nums.len()),
+                ));
             }
             if nums.iter().any(|x| !x.is_finite()) {
                 return Err(IoError::line(path, ln, format!("{what}: non-finite value")));
@@ -53,14 +73,21 @@ pub fn parse_cam(text: &str, path: &Path) -> Result<CamFile> {
         }
         Ok(out)
     };
-    let ext_at = find("extrinsic").ok_or_else(|| IoError::format(path, "no `extrinsic` section"))?;
-    let int_at = find("intrinsic").ok_or_else(|| IoError::format(path, "no `intrinsic` section"))?;
+    let ext_at =
+        find("extrinsic").ok_or_else(|| IoError::format(path, "no `extrinsic` section"))?;
+    let int_at =
+        find("intrinsic").ok_or_else(|| IoError::format(path, "no `intrinsic` section"))?;
     let e = read_rows(ext_at, 4, 4, "extrinsic")?;
     let k = read_rows(int_at, 3, 3, "intrinsic")?;
     let w2c = Mat4::from_row_slice(&e);
     let bottom = [w2c[(3, 0)], w2c[(3, 1)], w2c[(3, 2)], w2c[(3, 3)]];
-    if (bottom[0].abs() + bottom[1].abs() + bottom[2].abs()) > 1e-6 || (bottom[3] - 1.0).abs() > 1e-6 {
-        return Err(IoError::format(path, format!("extrinsic: bottom row is {bottom:?}, expected [0, 0, 0, 1]")));
+    if (bottom[0].abs() + bottom[1].abs() + bottom[2].abs()) > 1e-6
+        || (bottom[3] - 1.0).abs() > 1e-6
+    {
+        return Err(IoError::format(
+            path,
+            format!("extrinsic: bottom row is {bottom:?}, expected [0, 0, 0, 1]"),
+        ));
     }
     let r: Mat3 = w2c.fixed_view::<3, 3>(0, 0).into_owned();
     // Text files carry 6–9 significant digits; accept that rounding and re-orthonormalise,
@@ -74,29 +101,62 @@ pub fn parse_cam(text: &str, path: &Path) -> Result<CamFile> {
     let r = project_to_so3(&r);
     let t: Vec3 = w2c.fixed_view::<3, 1>(0, 3).into_owned();
     let c2w = Se3::new(r, t).inverse();
-    if k[1].abs() > 1e-9 || k[3].abs() > 1e-9 || k[6].abs() > 1e-9 || k[7].abs() > 1e-9 || (k[8] - 1.0).abs() > 1e-9 {
-        return Err(IoError::format(path, format!("intrinsic: expected [[fx 0 cx] [0 fy cy] [0 0 1]], found {k:?}")));
+    if k[1].abs() > 1e-9
+        || k[3].abs() > 1e-9
+        || k[6].abs() > 1e-9
+        || k[7].abs() > 1e-9
+        || (k[8] - 1.0).abs() > 1e-9
+    {
+        return Err(IoError::format(
+            path,
+            format!("intrinsic: expected [[fx 0 cx] [0 fy cy] [0 0 1]], found {k:?}"),
+        ));
     }
     if !(k[0] > 0.0 && k[4] > 0.0) {
-        return Err(IoError::format(path, format!("intrinsic: focal lengths must be positive (fx = {}, fy = {})", k[0], k[4])));
+        return Err(IoError::format(
+            path,
+            format!(
+                "intrinsic: focal lengths must be positive (fx = {}, fy = {})",
+                k[0], k[4]
+            ),
+        ));
     }
     let mut size = None;
     let mut fov_deg = None;
     if let Some(at) = lines.iter().position(|(_, l)| {
-        let toks: Vec<String> =
-            l.split(|c: char| c.is_whitespace() || c == ',').filter(|t| !t.is_empty()).map(|t| t.to_ascii_lowercase()).collect();
+        let toks: Vec<String> = l
+            .split(|c: char| c.is_whitespace() || c == ',')
+            .filter(|t| !t.is_empty())
+            .map(|t| t.to_ascii_lowercase())
+            .collect();
         toks.iter().any(|t| t == "h") && toks.iter().any(|t| t == "w")
     }) {
-        let &(ln, l) = lines.get(at + 1).ok_or_else(|| IoError::format(path, "size line `h w` has no numbers after it"))?;
-        let nums = numbers(l).ok_or_else(|| IoError::line(path, ln, format!("size: not numbers: {l:?}")))?;
-        if nums.len() < 2 || !(nums[0] >= 1.0 && nums[1] >= 1.0) || nums[0].fract() != 0.0 || nums[1].fract() != 0.0 {
-            return Err(IoError::line(path, ln, format!("size: expected `H W [fov]` with positive integers, found {l:?}")));
+        let &(ln, l) = lines
+            .get(at + 1)
+            .ok_or_else(|| IoError::format(path, "size line `h w` has no numbers after it"))?;
+        let nums = numbers(l)
+            .ok_or_else(|| IoError::line(path, ln, format!("size: not numbers: {l:?}")))?;
+        if nums.len() < 2
+            || !(nums[0] >= 1.0 && nums[1] >= 1.0)
+            || nums[0].fract() != 0.0
+            || nums[1].fract() != 0.0
+        {
+            return Err(IoError::line(
+                path,
+                ln,
+                format!("size: expected `H W [fov]` with positive integers, found {l:?}"),
+            ));
         }
         size = Some((nums[0] as u32, nums[1] as u32));
         fov_deg = nums.get(2).copied();
     }
     let (h, w) = size.unwrap_or((0, 0));
-    Ok(CamFile { c2w, k: Pinhole::new(k[0], k[4], k[2], k[5], w, h), size, fov_deg })
+    Ok(CamFile {
+        c2w,
+        k: Pinhole::new(k[0], k[4], k[2], k[5], w, h),
+        size,
+        fov_deg,
+    })
 }
 
 /// Read and parse a camera file.
@@ -112,7 +172,14 @@ pub fn format_cam(c2w: &Se3, k: &Pinhole) -> String {
     let w2c = c2w.inverse().to_matrix4();
     let mut s = String::from("extrinsic\n");
     for i in 0..4 {
-        let _ = writeln!(s, "{} {} {} {}", w2c[(i, 0)], w2c[(i, 1)], w2c[(i, 2)], w2c[(i, 3)]);
+        let _ = writeln!(
+            s,
+            "{} {} {} {}",
+            w2c[(i, 0)],
+            w2c[(i, 1)],
+            w2c[(i, 2)],
+            w2c[(i, 3)]
+        );
     }
     s.push_str("\nintrinsic\n");
     let _ = writeln!(s, "{} 0 {}\n0 {} {}\n0 0 1", k.fx, k.cx, k.fy, k.cy);
@@ -132,7 +199,10 @@ mod tests {
 
     #[test]
     fn round_trip_is_exact_up_to_the_inverse() {
-        let c2w = Se3::new(c2w_from_yaw_pitch_roll_deg(33.0, -80.0, 1.5), Vec3::new(12.5, -40.25, 101.0));
+        let c2w = Se3::new(
+            c2w_from_yaw_pitch_roll_deg(33.0, -80.0, 1.5),
+            Vec3::new(12.5, -40.25, 101.0),
+        );
         let k = Pinhole::new(400.0, 401.0, 259.0, 196.0, 518, 392);
         let back = parse_cam(&format_cam(&c2w, &k), Path::new("x.txt")).unwrap();
         assert!((back.c2w.r - c2w.r).norm() < 1e-12 && (back.c2w.t - c2w.t).norm() < 1e-9);
@@ -150,11 +220,19 @@ mod tests {
 
     #[test]
     fn refuses_wrong_matrices_with_the_reason() {
-        let scaled = "extrinsic\n2 0 0 0\n0 2 0 0\n0 0 2 0\n0 0 0 1\nintrinsic\n100 0 50\n0 100 40\n0 0 1\n";
-        let err = parse_cam(scaled, Path::new("cams/a.txt")).unwrap_err().to_string();
-        assert!(err.contains("cams/a.txt") && err.contains("not a rotation"), "{err}");
+        let scaled =
+            "extrinsic\n2 0 0 0\n0 2 0 0\n0 0 2 0\n0 0 0 1\nintrinsic\n100 0 50\n0 100 40\n0 0 1\n";
+        let err = parse_cam(scaled, Path::new("cams/a.txt"))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("cams/a.txt") && err.contains("not a rotation"),
+            "{err}"
+        );
         let short = "extrinsic\n1 0 0 0\n0 1 0 0\n0 0 1\nintrinsic\n100 0 50\n0 100 40\n0 0 1\n";
-        let err = parse_cam(short, Path::new("b.txt")).unwrap_err().to_string();
+        let err = parse_cam(short, Path::new("b.txt"))
+            .unwrap_err()
+            .to_string();
         assert!(err.contains("expected 4 numbers"), "{err}");
         let nan = "extrinsic\n1 0 0 nan\n0 1 0 0\n0 0 1 0\n0 0 0 1\nintrinsic\n100 0 50\n0 100 40\n0 0 1\n";
         assert!(parse_cam(nan, Path::new("n.txt")).is_err());

@@ -12,11 +12,19 @@ pub const DEPTH_MAX: f32 = 1e6;
 
 /// Read a depth map (`.npy` or `.exr`), invalid samples set to 0.
 pub fn read_depth(path: &Path) -> Result<Map2> {
-    let ext = path.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase);
+    let ext = path
+        .extension()
+        .and_then(|e| e.to_str())
+        .map(str::to_ascii_lowercase);
     let mut map = match ext.as_deref() {
         Some("npy") => read_npy(path)?,
         Some("exr") => read_exr(path)?,
-        _ => return Err(IoError::format(path, "unknown depth format (expected .npy or .exr)")),
+        _ => {
+            return Err(IoError::format(
+                path,
+                "unknown depth format (expected .npy or .exr)",
+            ))
+        }
     };
     for v in &mut map.data {
         if !(v.is_finite() && *v > DEPTH_MIN && *v < DEPTH_MAX) {
@@ -43,9 +51,16 @@ fn read_exr(path: &Path) -> Result<Map2> {
     let data: Vec<f32> = channels[pick].sample_data.values_as_f32().collect();
     let (w, h) = (layer.size.width(), layer.size.height());
     if data.len() != w * h {
-        return Err(IoError::format(path, "EXR channel size does not match the layer size"));
+        return Err(IoError::format(
+            path,
+            "EXR channel size does not match the layer size",
+        ));
     }
-    Ok(Map2 { width: w as u32, height: h as u32, data })
+    Ok(Map2 {
+        width: w as u32,
+        height: h as u32,
+        data,
+    })
 }
 
 /// Nearest-neighbour resize of a depth map (depth must never be interpolated across edges).
@@ -64,7 +79,11 @@ pub fn resize_nearest(map: &Map2, width: u32, height: u32) -> Map2 {
             out.push(map.get(src_u, src_v));
         }
     }
-    Map2 { width, height, data: out }
+    Map2 {
+        width,
+        height,
+        data: out,
+    }
 }
 
 #[cfg(test)]
@@ -76,14 +95,26 @@ mod tests {
     fn invalid_values_become_zero() {
         let dir = tempfile::tempdir().unwrap();
         let p = dir.path().join("d.npy");
-        write_npy(&p, &Map2 { width: 4, height: 1, data: vec![5.0, f32::NAN, -1.0, 2e6] }).unwrap();
+        write_npy(
+            &p,
+            &Map2 {
+                width: 4,
+                height: 1,
+                data: vec![5.0, f32::NAN, -1.0, 2e6],
+            },
+        )
+        .unwrap();
         assert_eq!(read_depth(&p).unwrap().data, vec![5.0, 0.0, 0.0, 0.0]);
         assert!(read_depth(&dir.path().join("d.tif")).is_err());
     }
 
     #[test]
     fn nearest_resize_picks_centres() {
-        let m = Map2 { width: 4, height: 2, data: (0..8).map(|x| x as f32).collect() };
+        let m = Map2 {
+            width: 4,
+            height: 2,
+            data: (0..8).map(|x| x as f32).collect(),
+        };
         let r = resize_nearest(&m, 2, 1);
         // Output pixel centres (0.5, 0.5) and (1.5, 0.5) map to source (1, 1) and (3, 1).
         assert_eq!(r.data, vec![5.0, 7.0]);

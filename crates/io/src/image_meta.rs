@@ -52,7 +52,9 @@ fn rational_f64(v: &Value, i: usize) -> Option<f64> {
 
 fn ascii(v: &Value) -> Option<String> {
     match v {
-        Value::Ascii(parts) => parts.first().map(|p| String::from_utf8_lossy(p).trim().to_string()),
+        Value::Ascii(parts) => parts
+            .first()
+            .map(|p| String::from_utf8_lossy(p).trim().to_string()),
         _ => None,
     }
 }
@@ -74,7 +76,11 @@ fn read_exif_fields(raw: Vec<u8>, problems: &mut Vec<String>) -> Option<ExifFiel
     let exif = match exif::Reader::new().continue_on_error(true).read_raw(raw) {
         Ok(e) => e,
         Err(e) => match e.distill_partial_result(|errs| {
-            problems.push(format!("EXIF partly unreadable ({} errors; first: {})", errs.len(), errs[0]))
+            problems.push(format!(
+                "EXIF partly unreadable ({} errors; first: {})",
+                errs.len(),
+                errs[0]
+            ))
         }) {
             Ok(e) => e,
             Err(e) => {
@@ -86,28 +92,42 @@ fn read_exif_fields(raw: Vec<u8>, problems: &mut Vec<String>) -> Option<ExifFiel
     let get = |t: Tag| exif.get_field(t, In::PRIMARY).map(|f| &f.value);
     let dms = |t: Tag| -> Option<f64> {
         let v = get(t)?;
-        Some(rational_f64(v, 0)? + rational_f64(v, 1).unwrap_or(0.0) / 60.0 + rational_f64(v, 2).unwrap_or(0.0) / 3600.0)
+        Some(
+            rational_f64(v, 0)?
+                + rational_f64(v, 1).unwrap_or(0.0) / 60.0
+                + rational_f64(v, 2).unwrap_or(0.0) / 3600.0,
+        )
     };
     let reference = |t: Tag| get(t).and_then(ascii).map(|s| s.to_ascii_uppercase());
     let gps = match (dms(Tag::GPSLatitude), dms(Tag::GPSLongitude)) {
         (Some(lat), Some(lon)) => {
-            let lat = if reference(Tag::GPSLatitudeRef).as_deref() == Some("S") { -lat } else { lat };
-            let lon = if reference(Tag::GPSLongitudeRef).as_deref() == Some("W") { -lon } else { lon };
+            let lat = if reference(Tag::GPSLatitudeRef).as_deref() == Some("S") {
+                -lat
+            } else {
+                lat
+            };
+            let lon = if reference(Tag::GPSLongitudeRef).as_deref() == Some("W") {
+                -lon
+            } else {
+                lon
+            };
             Some((lat, lon))
         }
         _ => None,
     };
-    let alt = get(Tag::GPSAltitude).and_then(|v| rational_f64(v, 0)).map(|a| {
-        let below = get(Tag::GPSAltitudeRef).and_then(|v| match v {
-            Value::Byte(b) => b.first().copied(),
-            _ => v.get_uint(0).map(|x| x as u8),
+    let alt = get(Tag::GPSAltitude)
+        .and_then(|v| rational_f64(v, 0))
+        .map(|a| {
+            let below = get(Tag::GPSAltitudeRef).and_then(|v| match v {
+                Value::Byte(b) => b.first().copied(),
+                _ => v.get_uint(0).map(|x| x as u8),
+            });
+            if below == Some(1) {
+                -a
+            } else {
+                a
+            }
         });
-        if below == Some(1) {
-            -a
-        } else {
-            a
-        }
-    });
     let unit_mm = match get(Tag::FocalPlaneResolutionUnit).and_then(|v| v.get_uint(0)) {
         Some(3) => Some(10.0),
         Some(4) => Some(1.0),
@@ -133,11 +153,18 @@ fn read_exif_fields(raw: Vec<u8>, problems: &mut Vec<String>) -> Option<ExifFiel
     Some(ExifFields {
         gps,
         alt,
-        focal_mm: get(Tag::FocalLength).and_then(|v| rational_f64(v, 0)).filter(|f| *f > 0.0),
-        focal_35mm: get(Tag::FocalLengthIn35mmFilm).and_then(|v| v.get_uint(0)).map(|f| f as f64).filter(|f| *f > 0.0),
+        focal_mm: get(Tag::FocalLength)
+            .and_then(|v| rational_f64(v, 0))
+            .filter(|f| *f > 0.0),
+        focal_35mm: get(Tag::FocalLengthIn35mmFilm)
+            .and_then(|v| v.get_uint(0))
+            .map(|f| f as f64)
+            .filter(|f| *f > 0.0),
         focal_plane_px_per_mm,
         size,
-        time: get(Tag::DateTimeOriginal).and_then(ascii).or_else(|| get(Tag::DateTime).and_then(ascii)),
+        time: get(Tag::DateTimeOriginal)
+            .and_then(ascii)
+            .or_else(|| get(Tag::DateTime).and_then(ascii)),
         orientation: get(Tag::Orientation).and_then(|v| v.get_uint(0)),
     })
 }
@@ -165,8 +192,12 @@ fn intrinsics(
         ));
     }
     if let Some(f) = xmp.dji_f64("CalibratedFocalLength") {
-        let cx = xmp.dji_f64("CalibratedOpticalCenterX").unwrap_or(0.5 * ref_w as f64);
-        let cy = xmp.dji_f64("CalibratedOpticalCenterY").unwrap_or(0.5 * ref_h as f64);
+        let cx = xmp
+            .dji_f64("CalibratedOpticalCenterX")
+            .unwrap_or(0.5 * ref_w as f64);
+        let cy = xmp
+            .dji_f64("CalibratedOpticalCenterY")
+            .unwrap_or(0.5 * ref_h as f64);
         let cam = Pinhole::new(f * sx, f * sy, cx * sx, cy * sy, width, height);
         let centred = (cam.cx - 0.5 * width as f64).abs() < 0.25 * width as f64
             && (cam.cy - 0.5 * height as f64).abs() < 0.25 * height as f64;
@@ -192,7 +223,9 @@ fn intrinsics(
             if plausible(&cam) {
                 return Some((cam, IntrinsicsSource::Exif35mm));
             }
-            problems.push(format!("EXIF 35 mm-equivalent focal length {f35} mm is implausible; ignored"));
+            problems.push(format!(
+                "EXIF 35 mm-equivalent focal length {f35} mm is implausible; ignored"
+            ));
         }
     }
     None
@@ -207,30 +240,48 @@ fn valid_position(lat: f64, lon: f64, alt: f64) -> bool {
 pub fn read_jpeg_meta(path: &Path) -> Result<ImageMeta> {
     let headers = read_jpeg_headers(path)?;
     let mut problems = Vec::new();
-    let exif = headers.exif.and_then(|raw| read_exif_fields(raw, &mut problems));
+    let exif = headers
+        .exif
+        .and_then(|raw| read_exif_fields(raw, &mut problems));
     let xmp = headers.xmp.as_deref().map(parse_xmp).unwrap_or_default();
     let (width, height) = (headers.width, headers.height);
-    if let Some(o) = exif.as_ref().and_then(|e| e.orientation).filter(|o| *o != 1) {
-        problems.push(format!("EXIF orientation {o} ignored: pixels are used as stored"));
+    if let Some(o) = exif
+        .as_ref()
+        .and_then(|e| e.orientation)
+        .filter(|o| *o != 1)
+    {
+        problems.push(format!(
+            "EXIF orientation {o} ignored: pixels are used as stored"
+        ));
     }
 
     // Position: EXIF GPS, else the DJI XMP copy.
     let mut position = None;
     let mut altitude_kind = None;
     if let Some((lat, lon)) = exif.as_ref().and_then(|e| e.gps) {
-        let alt = exif.as_ref().and_then(|e| e.alt).or_else(|| xmp.dji_f64("AbsoluteAltitude"));
+        let alt = exif
+            .as_ref()
+            .and_then(|e| e.alt)
+            .or_else(|| xmp.dji_f64("AbsoluteAltitude"));
         match alt {
             Some(alt) if valid_position(lat, lon, alt) && !(lat == 0.0 && lon == 0.0) => {
                 position = Some(Geodetic::new(lat, lon, alt));
                 altitude_kind = Some(AltitudeKind::Amsl);
             }
-            Some(_) => problems.push(format!("EXIF GPS position ({lat}, {lon}) is invalid (no fix?)")),
+            Some(_) => problems.push(format!(
+                "EXIF GPS position ({lat}, {lon}) is invalid (no fix?)"
+            )),
             None => problems.push("EXIF GPS has latitude/longitude but no altitude".into()),
         }
     }
     if position.is_none() {
-        let lat = xmp.dji_f64("GpsLatitude").or_else(|| xmp.dji_f64("Latitude"));
-        let lon = xmp.dji_f64("GpsLongitude").or_else(|| xmp.dji_f64("GpsLongtitude")).or_else(|| xmp.dji_f64("Longitude"));
+        let lat = xmp
+            .dji_f64("GpsLatitude")
+            .or_else(|| xmp.dji_f64("Latitude"));
+        let lon = xmp
+            .dji_f64("GpsLongitude")
+            .or_else(|| xmp.dji_f64("GpsLongtitude"))
+            .or_else(|| xmp.dji_f64("Longitude"));
         if let (Some(lat), Some(lon), Some(alt)) = (lat, lon, xmp.dji_f64("AbsoluteAltitude")) {
             if valid_position(lat, lon, alt) && !(lat == 0.0 && lon == 0.0) {
                 position = Some(Geodetic::new(lat, lon, alt));
@@ -245,21 +296,37 @@ pub fn read_jpeg_meta(path: &Path) -> Result<ImageMeta> {
 
     let height_above_ground = xmp
         .dji_f64("RelativeAltitude")
-        .or_else(|| xmp.sensefly_f64(&["HeightAboveGround", "RelativeAltitude", "AGLAltitude", "AboveGroundAltitude"]))
+        .or_else(|| {
+            xmp.sensefly_f64(&[
+                "HeightAboveGround",
+                "RelativeAltitude",
+                "AGLAltitude",
+                "AboveGroundAltitude",
+            ])
+        })
         .filter(|h| h.is_finite());
 
-    let dji_gimbal = (xmp.dji_f64("GimbalYawDegree"), xmp.dji_f64("GimbalPitchDegree"), xmp.dji_f64("GimbalRollDegree"));
+    let dji_gimbal = (
+        xmp.dji_f64("GimbalYawDegree"),
+        xmp.dji_f64("GimbalPitchDegree"),
+        xmp.dji_f64("GimbalRollDegree"),
+    );
     let sensefly = (
         xmp.sensefly_f64(&["Heading", "Yaw"]),
         xmp.sensefly_f64(&["PitchAngle", "Pitch"]),
         xmp.sensefly_f64(&["RollAngle", "Roll"]),
     );
     let rotation = match (dji_gimbal, sensefly) {
-        ((Some(y), Some(p), r), _) if y.is_finite() && p.is_finite() => {
-            Some((c2w_from_yaw_pitch_roll_deg(y, p, r.filter(|r| r.is_finite()).unwrap_or(0.0)), AttitudeSource::DjiGimbal))
-        }
+        ((Some(y), Some(p), r), _) if y.is_finite() && p.is_finite() => Some((
+            c2w_from_yaw_pitch_roll_deg(y, p, r.filter(|r| r.is_finite()).unwrap_or(0.0)),
+            AttitudeSource::DjiGimbal,
+        )),
         (_, (Some(h), p, r)) if h.is_finite() => Some((
-            c2w_from_airframe_nadir_camera_deg(h, p.filter(|x| x.is_finite()).unwrap_or(0.0), r.filter(|x| x.is_finite()).unwrap_or(0.0)),
+            c2w_from_airframe_nadir_camera_deg(
+                h,
+                p.filter(|x| x.is_finite()).unwrap_or(0.0),
+                r.filter(|x| x.is_finite()).unwrap_or(0.0),
+            ),
             AttitudeSource::SenseflyAirframe,
         )),
         _ => None,

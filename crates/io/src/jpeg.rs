@@ -42,14 +42,16 @@ pub fn read_jpeg_headers(path: &Path) -> Result<JpegHeaders> {
     loop {
         // Markers start with 0xFF, possibly padded with more 0xFF bytes.
         let mut b = [0u8; 1];
-        r.read_exact(&mut b).map_err(|_| bad("truncated JPEG header"))?;
+        r.read_exact(&mut b)
+            .map_err(|_| bad("truncated JPEG header"))?;
         pos += 1;
         if b[0] != 0xFF {
             return Err(bad("corrupt JPEG header (expected a marker)"));
         }
         let mut marker = 0xFFu8;
         while marker == 0xFF {
-            r.read_exact(&mut b).map_err(|_| bad("truncated JPEG header"))?;
+            r.read_exact(&mut b)
+                .map_err(|_| bad("truncated JPEG header"))?;
             pos += 1;
             marker = b[0];
         }
@@ -60,7 +62,8 @@ pub fn read_jpeg_headers(path: &Path) -> Result<JpegHeaders> {
             return Err(bad("JPEG ends before any image data"));
         }
         let mut lb = [0u8; 2];
-        r.read_exact(&mut lb).map_err(|_| bad("truncated JPEG header"))?;
+        r.read_exact(&mut lb)
+            .map_err(|_| bad("truncated JPEG header"))?;
         let seg_len = u16::from_be_bytes(lb) as usize;
         pos += seg_len as u64;
         if seg_len < 2 {
@@ -70,7 +73,8 @@ pub fn read_jpeg_headers(path: &Path) -> Result<JpegHeaders> {
             break; // start of scan: the headers are done
         }
         let mut payload = vec![0u8; seg_len - 2];
-        r.read_exact(&mut payload).map_err(|_| bad("truncated JPEG header segment"))?;
+        r.read_exact(&mut payload)
+            .map_err(|_| bad("truncated JPEG header segment"))?;
         match marker {
             0xE1 if payload.starts_with(EXIF_ID) && out.exif.is_none() => {
                 out.exif = Some(payload[EXIF_ID.len()..].to_vec());
@@ -95,7 +99,8 @@ pub fn read_jpeg_headers(path: &Path) -> Result<JpegHeaders> {
     }
     // Truncation check: the end-of-image marker must be near the end of the file.
     let tail_len = len.saturating_sub(pos).min(EOI_SEARCH);
-    f.seek(SeekFrom::Start(len - tail_len)).map_err(|e| IoError::io(path, e))?;
+    f.seek(SeekFrom::Start(len - tail_len))
+        .map_err(|e| IoError::io(path, e))?;
     let mut tail = vec![0u8; tail_len as usize];
     f.read_exact(&mut tail).map_err(|e| IoError::io(path, e))?;
     if !tail.windows(2).any(|w| w == [0xFF, 0xD9]) {
@@ -109,9 +114,12 @@ mod tests {
     use super::*;
 
     fn tiny_jpeg() -> Vec<u8> {
-        let img = image::RgbImage::from_fn(40, 30, |x, y| image::Rgb([x as u8 * 6, y as u8 * 8, 100]));
+        let img =
+            image::RgbImage::from_fn(40, 30, |x, y| image::Rgb([x as u8 * 6, y as u8 * 8, 100]));
         let mut buf = Vec::new();
-        image::codecs::jpeg::JpegEncoder::new_with_quality(&mut buf, 90).encode_image(&img).unwrap();
+        image::codecs::jpeg::JpegEncoder::new_with_quality(&mut buf, 90)
+            .encode_image(&img)
+            .unwrap();
         buf
     }
 
@@ -125,10 +133,16 @@ mod tests {
         assert_eq!((h.width, h.height), (40, 30));
         let cut = dir.path().join("cut.jpg");
         std::fs::write(&cut, &bytes[..bytes.len() - 40]).unwrap();
-        assert!(read_jpeg_headers(&cut).unwrap_err().to_string().contains("truncated"));
+        assert!(read_jpeg_headers(&cut)
+            .unwrap_err()
+            .to_string()
+            .contains("truncated"));
         let png = dir.path().join("fake.jpg");
         std::fs::write(&png, b"\x89PNG\r\n\x1a\nrest").unwrap();
-        assert!(read_jpeg_headers(&png).unwrap_err().to_string().contains("not a JPEG"));
+        assert!(read_jpeg_headers(&png)
+            .unwrap_err()
+            .to_string()
+            .contains("not a JPEG"));
         let empty = dir.path().join("empty.jpg");
         std::fs::write(&empty, b"").unwrap();
         assert!(read_jpeg_headers(&empty).is_err());

@@ -20,7 +20,11 @@ pub fn natural_cmp(a: &str, b: &str) -> Ordering {
             }
             let da = trim_zeros(&ab[si..i]);
             let db = trim_zeros(&bb[sj..j]);
-            let ord = da.len().cmp(&db.len()).then_with(|| da.cmp(db)).then_with(|| (i - si).cmp(&(j - sj)));
+            let ord = da
+                .len()
+                .cmp(&db.len())
+                .then_with(|| da.cmp(db))
+                .then_with(|| (i - si).cmp(&(j - sj)));
             if ord != Ordering::Equal {
                 return ord;
             }
@@ -54,10 +58,28 @@ mod tests {
 
     #[test]
     fn orders_numbers_by_value() {
-        let mut v = vec!["frame10.jpg", "frame2.jpg", "frame1.jpg", "frame02.jpg", "a.jpg"];
+        let mut v = vec![
+            "frame10.jpg",
+            "frame2.jpg",
+            "frame1.jpg",
+            "frame02.jpg",
+            "a.jpg",
+        ];
         v.sort_by(|a, b| natural_cmp(a, b));
-        assert_eq!(v, ["a.jpg", "frame1.jpg", "frame2.jpg", "frame02.jpg", "frame10.jpg"]);
-        assert_eq!(natural_cmp("DJI_0300.JPG", "DJI_0020.JPG"), Ordering::Greater);
+        assert_eq!(
+            v,
+            [
+                "a.jpg",
+                "frame1.jpg",
+                "frame2.jpg",
+                "frame02.jpg",
+                "frame10.jpg"
+            ]
+        );
+        assert_eq!(
+            natural_cmp("DJI_0300.JPG", "DJI_0020.JPG"),
+            Ordering::Greater
+        );
         assert_eq!(stem("00012.png"), "00012");
         assert_eq!(stem(".hidden"), ".hidden");
         assert_eq!(stem("a.b.c"), "a.b");

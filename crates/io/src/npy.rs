@@ -15,22 +15,34 @@ pub fn parse_npy(bytes: &[u8], path: &Path) -> Result<Map2> {
     let major = bytes[6];
     let (hlen, hstart) = match major {
         1 => (u16::from_le_bytes([bytes[8], bytes[9]]) as usize, 10),
-        2 | 3 if bytes.len() >= 12 => (u32::from_le_bytes([bytes[8], bytes[9], bytes[10], bytes[11]]) as usize, 12),
+        2 | 3 if bytes.len() >= 12 => (
+            u32::from_le_bytes([bytes[8], bytes[9], bytes[10], bytes[11]]) as usize,
+            12,
+        ),
         _ => return Err(bad(format!("unsupported .npy version {major}"))),
     };
-    let header = bytes.get(hstart..hstart + hlen).ok_or_else(|| bad("truncated header".into()))?;
+    let header = bytes
+        .get(hstart..hstart + hlen)
+        .ok_or_else(|| bad("truncated header".into()))?;
     let header = std::str::from_utf8(header).map_err(|_| bad("header is not text".into()))?;
     let field = |key: &str| -> Option<&str> {
         let at = header.find(&format!("'{key}'"))?;
-        let rest = header[at + key.len() + 2..].trim_start().strip_prefix(':')?.trim_start();
+        let rest = header[at + key.len() + 2..]
+            .trim_start()
+            .strip_prefix(':')?
+            .trim_start();
         Some(rest)
     };
     let descr = field("descr").ok_or_else(|| bad("header has no descr".into()))?;
     let descr = descr.trim_start_matches(['\'', '"']);
     let descr = &descr[..descr.find(['\'', '"']).unwrap_or(descr.len())];
-    let fortran = field("fortran_order").map(|r| r.starts_with("True")).unwrap_or(false);
+    let fortran = field("fortran_order")
+        .map(|r| r.starts_with("True"))
+        .unwrap_or(false);
     let shape_txt = field("shape").ok_or_else(|| bad("header has no shape".into()))?;
-    let close = shape_txt.find(')').ok_or_else(|| bad("malformed shape".into()))?;
+    let close = shape_txt
+        .find(')')
+        .ok_or_else(|| bad("malformed shape".into()))?;
     let dims: Vec<usize> = shape_txt[1..close]
         .split(',')
         .map(str::trim)
@@ -41,7 +53,11 @@ pub fn parse_npy(bytes: &[u8], path: &Path) -> Result<Map2> {
     let (h, w) = match dims.as_slice() {
         [h, w] | [h, w, 1] => (*h, *w),
         [1, h, w] => (*h, *w),
-        other => return Err(bad(format!("expected a 2-D array (H, W), found shape {other:?}"))),
+        other => {
+            return Err(bad(format!(
+                "expected a 2-D array (H, W), found shape {other:?}"
+            )))
+        }
     };
     let (size, decode): (usize, fn(&[u8]) -> f32) = match descr {
         "<f4" | "|f4" => (4, |b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])),
@@ -51,13 +67,24 @@ pub fn parse_npy(bytes: &[u8], path: &Path) -> Result<Map2> {
         "<f2" => (2, |b| f16_to_f32(u16::from_le_bytes([b[0], b[1]]))),
         "<u2" => (2, |b| u16::from_le_bytes([b[0], b[1]]) as f32),
         "|u1" => (1, |b| b[0] as f32),
-        other => return Err(bad(format!("unsupported dtype {other:?} (expected float32/float64/float16)"))),
+        other => {
+            return Err(bad(format!(
+                "unsupported dtype {other:?} (expected float32/float64/float16)"
+            )))
+        }
     };
     let data_start = hstart + hlen;
-    let n = h.checked_mul(w).ok_or_else(|| bad("shape overflows".into()))?;
-    let need = n.checked_mul(size).ok_or_else(|| bad("shape overflows".into()))?;
+    let n = h
+        .checked_mul(w)
+        .ok_or_else(|| bad("shape overflows".into()))?;
+    let need = n
+        .checked_mul(size)
+        .ok_or_else(|| bad("shape overflows".into()))?;
     let body = bytes.get(data_start..data_start + need).ok_or_else(|| {
-        bad(format!("truncated: shape ({h}, {w}) needs {need} bytes of data, file has {}", bytes.len().saturating_sub(data_start)))
+        bad(format!(
+            "truncated: shape ({h}, {w}) needs {need} bytes of data, file has {}",
+            bytes.len().saturating_sub(data_start)
+        ))
     })?;
     let mut data: Vec<f32> = body.chunks_exact(size).map(decode).collect();
     if fortran {
@@ -72,7 +99,11 @@ pub fn parse_npy(bytes: &[u8], path: &Path) -> Result<Map2> {
     if h > u32::MAX as usize || w > u32::MAX as usize {
         return Err(bad("array too large".into()));
     }
-    Ok(Map2 { width: w as u32, height: h as u32, data })
+    Ok(Map2 {
+        width: w as u32,
+        height: h as u32,
+        data,
+    })
 }
 
 fn f16_to_f32(h: u16) -> f32 {
@@ -105,7 +136,10 @@ pub fn read_npy(path: &Path) -> Result<Map2> {
 
 /// Bytes of a little-endian f32 `.npy` array of shape (height, width).
 pub fn encode_npy(map: &Map2) -> Vec<u8> {
-    let mut header = format!("{{'descr': '<f4', 'fortran_order': False, 'shape': ({}, {}), }}", map.height, map.width);
+    let mut header = format!(
+        "{{'descr': '<f4', 'fortran_order': False, 'shape': ({}, {}), }}",
+        map.height, map.width
+    );
     // Pad so that magic + version + length + header (ending in \n) is a multiple of 64.
     let total = 10 + header.len() + 1;
     header.push_str(&" ".repeat((64 - total % 64) % 64));
@@ -131,7 +165,11 @@ mod tests {
 
     #[test]
     fn round_trip_and_header_alignment() {
-        let m = Map2 { width: 3, height: 2, data: vec![0.0, 1.5, -2.0, 3.25, f32::MAX, 0.0] };
+        let m = Map2 {
+            width: 3,
+            height: 2,
+            data: vec![0.0, 1.5, -2.0, 3.25, f32::MAX, 0.0],
+        };
         let bytes = encode_npy(&m);
         let hlen = u16::from_le_bytes([bytes[8], bytes[9]]) as usize;
         assert_eq!((10 + hlen) % 64, 0);
@@ -140,9 +178,15 @@ mod tests {
 
     #[test]
     fn refuses_truncated_and_wrong_shapes() {
-        let m = Map2 { width: 4, height: 4, data: vec![1.0; 16] };
+        let m = Map2 {
+            width: 4,
+            height: 4,
+            data: vec![1.0; 16],
+        };
         let bytes = encode_npy(&m);
-        let err = parse_npy(&bytes[..bytes.len() - 3], Path::new("t.npy")).unwrap_err().to_string();
+        let err = parse_npy(&bytes[..bytes.len() - 3], Path::new("t.npy"))
+            .unwrap_err()
+            .to_string();
         assert!(err.contains("t.npy") && err.contains("truncated"), "{err}");
         assert!(parse_npy(b"not numpy at all", Path::new("x.npy")).is_err());
         let mut h = String::from("{'descr': '<f4', 'fortran_order': False, 'shape': (2, 2, 3), }");
@@ -151,7 +195,10 @@ mod tests {
         b.extend_from_slice(&(h.len() as u16).to_le_bytes());
         b.extend_from_slice(h.as_bytes());
         b.extend_from_slice(&[0u8; 48]);
-        assert!(parse_npy(&b, Path::new("s.npy")).unwrap_err().to_string().contains("2-D"));
+        assert!(parse_npy(&b, Path::new("s.npy"))
+            .unwrap_err()
+            .to_string()
+            .contains("2-D"));
     }
 
     #[test]

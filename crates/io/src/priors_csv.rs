@@ -52,37 +52,60 @@ pub struct PriorsTable {
 }
 
 const COLUMNS: [&str; 17] = [
-    "lat", "lon", "alt", "x", "y", "z", "rel_alt", "yaw", "pitch", "roll", "fx", "fy", "cx", "cy", "width", "height", "name",
+    "lat", "lon", "alt", "x", "y", "z", "rel_alt", "yaw", "pitch", "roll", "fx", "fy", "cx", "cy",
+    "width", "height", "name",
 ];
 
 /// Parse the text of a priors table.
 pub fn parse_priors_csv(text: &str, path: &Path) -> Result<PriorsTable> {
-    let mut reader = csv::ReaderBuilder::new().trim(csv::Trim::All).flexible(false).from_reader(text.as_bytes());
-    let header = reader.headers().map_err(|e| IoError::format(path, format!("cannot read the header row: {e}")))?.clone();
+    let mut reader = csv::ReaderBuilder::new()
+        .trim(csv::Trim::All)
+        .flexible(false)
+        .from_reader(text.as_bytes());
+    let header = reader
+        .headers()
+        .map_err(|e| IoError::format(path, format!("cannot read the header row: {e}")))?
+        .clone();
     let mut index: BTreeMap<String, usize> = BTreeMap::new();
     let mut ignored = Vec::new();
     for (i, h) in header.iter().enumerate() {
         let key = h.trim().trim_start_matches('\u{feff}').to_ascii_lowercase();
         if COLUMNS.contains(&key.as_str()) {
             if index.insert(key.clone(), i).is_some() {
-                return Err(IoError::line(path, 1, format!("column `{key}` appears twice")));
+                return Err(IoError::line(
+                    path,
+                    1,
+                    format!("column `{key}` appears twice"),
+                ));
             }
         } else {
             ignored.push(h.to_string());
         }
     }
     if !index.contains_key("name") {
-        return Err(IoError::line(path, 1, "no `name` column (expected a header such as `name,lat,lon,alt`)"));
+        return Err(IoError::line(
+            path,
+            1,
+            "no `name` column (expected a header such as `name,lat,lon,alt`)",
+        ));
     }
     let geo = ["lat", "lon", "alt"].iter().all(|c| index.contains_key(*c));
     let local = ["x", "y", "z"].iter().all(|c| index.contains_key(*c));
     if geo && local {
-        return Err(IoError::line(path, 1, "both lat/lon/alt and x/y/z columns: give one kind of position"));
+        return Err(IoError::line(
+            path,
+            1,
+            "both lat/lon/alt and x/y/z columns: give one kind of position",
+        ));
     }
     let partial_geo = ["lat", "lon", "alt"].iter().any(|c| index.contains_key(*c)) && !geo;
     let partial_local = ["x", "y", "z"].iter().any(|c| index.contains_key(*c)) && !local;
     if partial_geo || partial_local {
-        return Err(IoError::line(path, 1, "position columns must be complete: lat, lon, alt or x, y, z"));
+        return Err(IoError::line(
+            path,
+            1,
+            "position columns must be complete: lat, lon, alt or x, y, z",
+        ));
     }
     let mut rows = Vec::new();
     let mut seen: BTreeMap<String, usize> = BTreeMap::new();
@@ -95,13 +118,20 @@ pub fn parse_priors_csv(text: &str, path: &Path) -> Result<PriorsTable> {
         if record.iter().all(|c| c.is_empty()) {
             continue;
         }
-        let mut row = PriorRow { line, ..Default::default() };
+        let mut row = PriorRow {
+            line,
+            ..Default::default()
+        };
         row.name = record.get(index["name"]).unwrap_or("").to_string();
         if row.name.is_empty() {
             return Err(IoError::line(path, line, "empty `name`"));
         }
         if let Some(first) = seen.insert(row.name.clone(), line) {
-            return Err(IoError::line(path, line, format!("duplicate name {:?} (first on line {first})", row.name)));
+            return Err(IoError::line(
+                path,
+                line,
+                format!("duplicate name {:?} (first on line {first})", row.name),
+            ));
         }
         let mut problems = Vec::new();
         let mut number = |key: &str| -> Option<f64> {
@@ -150,11 +180,18 @@ pub fn parse_priors_csv(text: &str, path: &Path) -> Result<PriorsTable> {
             }
         }
         if !problems.is_empty() {
-            row.invalid = Some(format!("{} line {line}: {}", path.display(), problems.join("; ")));
+            row.invalid = Some(format!(
+                "{} line {line}: {}",
+                path.display(),
+                problems.join("; ")
+            ));
         }
         rows.push(row);
     }
-    Ok(PriorsTable { rows, ignored_columns: ignored })
+    Ok(PriorsTable {
+        rows,
+        ignored_columns: ignored,
+    })
 }
 
 /// Read and parse `priors.csv`.
@@ -169,7 +206,8 @@ mod tests {
 
     #[test]
     fn any_column_order_and_empty_cells() {
-        let t = "alt,name,lon,lat,yaw,extra\n100.5,a.jpg,7.6,45.0,12,foo\n101,b.jpg,7.61,45.01,,bar\n";
+        let t =
+            "alt,name,lon,lat,yaw,extra\n100.5,a.jpg,7.6,45.0,12,foo\n101,b.jpg,7.61,45.01,,bar\n";
         let p = parse_priors_csv(t, Path::new("priors.csv")).unwrap();
         assert_eq!(p.rows.len(), 2);
         assert_eq!(p.rows[0].lat, Some(45.0));
@@ -183,12 +221,23 @@ mod tests {
     fn bad_values_exclude_the_row_and_duplicates_refuse_the_file() {
         let t = "name,x,y,z\na.jpg,1,2,NaN\nb.jpg,1,abc,3\nc.jpg,1,2,3\n";
         let p = parse_priors_csv(t, Path::new("p.csv")).unwrap();
-        assert!(p.rows[0].invalid.as_ref().unwrap().contains("line 2: `z` is not finite"));
+        assert!(p.rows[0]
+            .invalid
+            .as_ref()
+            .unwrap()
+            .contains("line 2: `z` is not finite"));
         assert!(p.rows[1].invalid.as_ref().unwrap().contains("not a number"));
         assert!(p.rows[2].invalid.is_none());
         let dup = "name,x,y,z\na.jpg,1,2,3\na.jpg,1,2,3\n";
-        let err = parse_priors_csv(dup, Path::new("p.csv")).unwrap_err().to_string();
-        assert!(err.contains("duplicate name") && err.contains("line 3") && err.contains("first on line 2"), "{err}");
+        let err = parse_priors_csv(dup, Path::new("p.csv"))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("duplicate name")
+                && err.contains("line 3")
+                && err.contains("first on line 2"),
+            "{err}"
+        );
         assert!(parse_priors_csv("lat,lon,alt\n1,2,3\n", Path::new("p.csv")).is_err());
         assert!(parse_priors_csv("name,lat,lon\na,1,2\n", Path::new("p.csv")).is_err());
         assert!(parse_priors_csv("name,x,y,z\na,1,2\n", Path::new("p.csv")).is_err());

@@ -28,7 +28,11 @@ const DIGITS: [[u8; 5]; 10] = [
 
 impl Canvas {
     pub fn new(width: u32, height: u32, background: [u8; 3]) -> Self {
-        Self { width, height, pixels: vec![background; width as usize * height as usize] }
+        Self {
+            width,
+            height,
+            pixels: vec![background; width as usize * height as usize],
+        }
     }
 
     pub fn put(&mut self, x: i64, y: i64, c: [u8; 3]) {
@@ -52,7 +56,12 @@ impl Canvas {
         let steps = ((x1 - x0).abs().max((y1 - y0).abs()).ceil() as usize).clamp(1, 1 << 16);
         for s in 0..=steps {
             let t = s as f64 / steps as f64;
-            self.blend((x0 + (x1 - x0) * t).round() as i64, (y0 + (y1 - y0) * t).round() as i64, c, alpha);
+            self.blend(
+                (x0 + (x1 - x0) * t).round() as i64,
+                (y0 + (y1 - y0) * t).round() as i64,
+                c,
+                alpha,
+            );
         }
     }
 
@@ -92,7 +101,13 @@ impl Canvas {
         let h = 5 * scale;
         let x0 = x.round() as i64 - w / 2;
         let y0 = y.round() as i64 - h / 2;
-        self.fill_rect(x0 - scale, y0 - scale, x0 + w + scale - 1, y0 + h + scale - 1, [255, 255, 255]);
+        self.fill_rect(
+            x0 - scale,
+            y0 - scale,
+            x0 + w + scale - 1,
+            y0 + h + scale - 1,
+            [255, 255, 255],
+        );
         for (i, ch) in text.bytes().enumerate() {
             let glyph = DIGITS[(ch - b'0') as usize];
             for (row, bits) in glyph.iter().enumerate() {
@@ -110,8 +125,10 @@ impl Canvas {
     /// Save as PNG.
     pub fn save_png(&self, path: &Path) -> Result<()> {
         let flat: Vec<u8> = self.pixels.iter().flatten().copied().collect();
-        let img = image::RgbImage::from_raw(self.width, self.height, flat).expect("buffer matches size");
-        img.save_with_format(path, image::ImageFormat::Png).map_err(|e| IoError::format(path, format!("cannot write PNG: {e}")))
+        let img =
+            image::RgbImage::from_raw(self.width, self.height, flat).expect("buffer matches size");
+        img.save_with_format(path, image::ImageFormat::Png)
+            .map_err(|e| IoError::format(path, format!("cannot write PNG: {e}")))
     }
 }
 
@@ -135,8 +152,18 @@ pub fn category_colour(i: usize) -> [u8; 3] {
 /// A perceptually ordered colour ramp for t ∈ [0, 1] (blue → green → yellow → red), for
 /// height maps.
 pub fn ramp_colour(t: f64) -> [u8; 3] {
-    let stops = [[48.0, 18.0, 59.0], [40.0, 120.0, 230.0], [40.0, 200.0, 120.0], [240.0, 220.0, 40.0], [200.0, 30.0, 20.0]];
-    let t = if t.is_finite() { t.clamp(0.0, 1.0) } else { 0.0 } * (stops.len() - 1) as f64;
+    let stops = [
+        [48.0, 18.0, 59.0],
+        [40.0, 120.0, 230.0],
+        [40.0, 200.0, 120.0],
+        [240.0, 220.0, 40.0],
+        [200.0, 30.0, 20.0],
+    ];
+    let t = if t.is_finite() {
+        t.clamp(0.0, 1.0)
+    } else {
+        0.0
+    } * (stops.len() - 1) as f64;
     let i = (t.floor() as usize).min(stops.len() - 2);
     let f = t - i as f64;
     std::array::from_fn(|k| (stops[i][k] + (stops[i + 1][k] - stops[i][k]) * f).round() as u8)
@@ -153,7 +180,7 @@ mod tests {
         c.number(20.0, 10.0, 42, 1, [255, 0, 0]);
         c.disc(5.0, 15.0, 2.0, [0, 0, 255]);
         assert_eq!(c.pixels[0], [0, 0, 0]);
-        assert!(c.pixels.iter().any(|p| *p == [255, 0, 0]));
+        assert!(c.pixels.contains(&[255, 0, 0]));
         let dir = tempfile::tempdir().unwrap();
         let p = dir.path().join("x.png");
         c.save_png(&p).unwrap();

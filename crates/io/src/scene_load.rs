@@ -35,12 +35,19 @@ pub fn load_scene(path: &Path) -> Result<Scene> {
 
 fn is_image(p: &Path) -> bool {
     p.is_file()
-        && !p.file_name().and_then(|n| n.to_str()).is_some_and(|n| n.starts_with('.'))
-        && p.extension().and_then(|e| e.to_str()).is_some_and(|e| IMAGE_EXTENSIONS.contains(&e.to_ascii_lowercase().as_str()))
+        && !p
+            .file_name()
+            .and_then(|n| n.to_str())
+            .is_some_and(|n| n.starts_with('.'))
+        && p.extension()
+            .and_then(|e| e.to_str())
+            .is_some_and(|e| IMAGE_EXTENSIONS.contains(&e.to_ascii_lowercase().as_str()))
 }
 
 fn is_jpeg(p: &Path) -> bool {
-    p.extension().and_then(|e| e.to_str()).is_some_and(|e| matches!(e.to_ascii_lowercase().as_str(), "jpg" | "jpeg"))
+    p.extension()
+        .and_then(|e| e.to_str())
+        .is_some_and(|e| matches!(e.to_ascii_lowercase().as_str(), "jpg" | "jpeg"))
 }
 
 fn list_images(dir: &Path) -> Result<Vec<PathBuf>> {
@@ -55,23 +62,45 @@ fn list_images(dir: &Path) -> Result<Vec<PathBuf>> {
 }
 
 /// Read a scene, calling `progress(done, total)` while image headers are scanned.
-pub fn load_scene_with(path: &Path, opts: &LoadOptions, progress: &(dyn Fn(usize, usize) + Sync)) -> Result<Scene> {
+pub fn load_scene_with(
+    path: &Path,
+    opts: &LoadOptions,
+    progress: &(dyn Fn(usize, usize) + Sync),
+) -> Result<Scene> {
     if !path.exists() {
         return Err(IoError::scene(path, "does not exist"));
     }
     // Layout.
     let (root, csv_path) = if path.is_file() {
-        if path.extension().and_then(|e| e.to_str()).is_some_and(|e| e.eq_ignore_ascii_case("csv")) {
-            (path.parent().unwrap_or(Path::new(".")).to_path_buf(), Some(path.to_path_buf()))
+        if path
+            .extension()
+            .and_then(|e| e.to_str())
+            .is_some_and(|e| e.eq_ignore_ascii_case("csv"))
+        {
+            (
+                path.parent().unwrap_or(Path::new(".")).to_path_buf(),
+                Some(path.to_path_buf()),
+            )
         } else {
-            return Err(IoError::scene(path, "is a file; expected a scene directory or a priors.csv"));
+            return Err(IoError::scene(
+                path,
+                "is a file; expected a scene directory or a priors.csv",
+            ));
         }
     } else {
         let csv = path.join("priors.csv");
         (path.to_path_buf(), csv.is_file().then_some(csv))
     };
-    let images_dir = if root.join("images").is_dir() { root.join("images") } else { root.clone() };
-    let image_files = if path.is_dir() { list_images(&images_dir)? } else { Vec::new() };
+    let images_dir = if root.join("images").is_dir() {
+        root.join("images")
+    } else {
+        root.clone()
+    };
+    let image_files = if path.is_dir() {
+        list_images(&images_dir)?
+    } else {
+        Vec::new()
+    };
     let kind = if root.join("images").is_dir() {
         SceneKind::Benchmark
     } else if !image_files.is_empty() {
@@ -90,27 +119,45 @@ pub fn load_scene_with(path: &Path, opts: &LoadOptions, progress: &(dyn Fn(usize
     let meta_path = root.join("scene.json");
     let meta: SceneMeta = if meta_path.is_file() {
         let text = std::fs::read_to_string(&meta_path).map_err(|e| IoError::io(&meta_path, e))?;
-        serde_json::from_str(&text).map_err(|e| IoError::format(&meta_path, format!("invalid scene.json: {e}")))?
+        serde_json::from_str(&text)
+            .map_err(|e| IoError::format(&meta_path, format!("invalid scene.json: {e}")))?
     } else {
         SceneMeta::default()
     };
     if let Some(o) = meta.origin {
         if !o.is_valid() {
-            return Err(IoError::format(&meta_path, format!("origin {o:?} is not a valid geodetic position")));
+            return Err(IoError::format(
+                &meta_path,
+                format!("origin {o:?} is not a valid geodetic position"),
+            ));
         }
     }
 
     // Names: refuse ambiguous ones (cams/ and depth/ are matched by stem).
     let mut by_stem: BTreeMap<String, Vec<String>> = BTreeMap::new();
     for p in &image_files {
-        let name = p.file_name().and_then(|n| n.to_str()).unwrap_or_default().to_string();
-        by_stem.entry(stem(&name).to_ascii_lowercase()).or_default().push(name);
+        let name = p
+            .file_name()
+            .and_then(|n| n.to_str())
+            .unwrap_or_default()
+            .to_string();
+        by_stem
+            .entry(stem(&name).to_ascii_lowercase())
+            .or_default()
+            .push(name);
     }
-    let clashes: Vec<String> = by_stem.values().filter(|v| v.len() > 1).map(|v| v.join(" / ")).collect();
+    let clashes: Vec<String> = by_stem
+        .values()
+        .filter(|v| v.len() > 1)
+        .map(|v| v.join(" / "))
+        .collect();
     if !clashes.is_empty() {
         return Err(IoError::scene(
             &images_dir,
-            format!("duplicate image names (same name up to extension or case): {}", clashes.join(", ")),
+            format!(
+                "duplicate image names (same name up to extension or case): {}",
+                clashes.join(", ")
+            ),
         ));
     }
     let mut image_files = image_files;
@@ -125,17 +172,19 @@ pub fn load_scene_with(path: &Path, opts: &LoadOptions, progress: &(dyn Fn(usize
             let r = if is_jpeg(p) {
                 read_jpeg_meta(p).map_err(|e| format!("cannot read image: {e}"))
             } else {
-                read_image_size(p).map_err(|e| format!("cannot read image: {e}")).map(|(w, h)| ImageMeta {
-                    width: w,
-                    height: h,
-                    position: None,
-                    altitude_kind: None,
-                    height_above_ground: None,
-                    rotation: None,
-                    intrinsics: None,
-                    capture_time: None,
-                    problems: Vec::new(),
-                })
+                read_image_size(p)
+                    .map_err(|e| format!("cannot read image: {e}"))
+                    .map(|(w, h)| ImageMeta {
+                        width: w,
+                        height: h,
+                        position: None,
+                        altitude_kind: None,
+                        height_above_ground: None,
+                        rotation: None,
+                        intrinsics: None,
+                        capture_time: None,
+                        problems: Vec::new(),
+                    })
             };
             progress(done.fetch_add(1, Ordering::Relaxed) + 1, total);
             r
@@ -147,14 +196,19 @@ pub fn load_scene_with(path: &Path, opts: &LoadOptions, progress: &(dyn Fn(usize
         Some(p) => {
             let t = read_priors_csv(p)?;
             if !t.ignored_columns.is_empty() {
-                notes.push(format!("{}: ignored columns {}", p.display(), t.ignored_columns.join(", ")));
+                notes.push(format!(
+                    "{}: ignored columns {}",
+                    p.display(),
+                    t.ignored_columns.join(", ")
+                ));
             }
             Some(t)
         }
         None => None,
     };
-    let mut csv_rows: BTreeMap<String, PriorRow> =
-        table.map(|t| t.rows.into_iter().map(|r| (r.name.clone(), r)).collect()).unwrap_or_default();
+    let mut csv_rows: BTreeMap<String, PriorRow> = table
+        .map(|t| t.rows.into_iter().map(|r| (r.name.clone(), r)).collect())
+        .unwrap_or_default();
 
     // Views: one per image, then priors-only rows.
     let mut views: Vec<View> = Vec::new();
@@ -180,8 +234,13 @@ pub fn load_scene_with(path: &Path, opts: &LoadOptions, progress: &(dyn Fn(usize
     let has_images = !image_files.is_empty();
     let mut orphan_rows: Vec<PriorRow> = Vec::new();
     {
-        let names: std::collections::BTreeSet<&str> = views.iter().map(|v| v.name.as_str()).collect();
-        let orphans: Vec<String> = csv_rows.keys().filter(|n| !names.contains(n.as_str())).cloned().collect();
+        let names: std::collections::BTreeSet<&str> =
+            views.iter().map(|v| v.name.as_str()).collect();
+        let orphans: Vec<String> = csv_rows
+            .keys()
+            .filter(|n| !names.contains(n.as_str()))
+            .cloned()
+            .collect();
         for n in orphans {
             orphan_rows.push(csv_rows.remove(&n).expect("key listed above"));
         }
@@ -190,7 +249,10 @@ pub fn load_scene_with(path: &Path, opts: &LoadOptions, progress: &(dyn Fn(usize
     for row in orphan_rows {
         let mut v = View::new(row.name.clone());
         if has_images {
-            v.exclude(format!("listed in priors.csv (line {}) but there is no such image file", row.line));
+            v.exclude(format!(
+                "listed in priors.csv (line {}) but there is no such image file",
+                row.line
+            ));
         }
         views.push(v);
         image_metas.push(None);
@@ -224,9 +286,13 @@ pub fn load_scene_with(path: &Path, opts: &LoadOptions, progress: &(dyn Fn(usize
                             None => (v.width, v.height),
                         };
                         if w > 0 && h > 0 {
-                            cam_k[i] = Some(Pinhole::new(cam.k.fx, cam.k.fy, cam.k.cx, cam.k.cy, w, h));
+                            cam_k[i] =
+                                Some(Pinhole::new(cam.k.fx, cam.k.fy, cam.k.cx, cam.k.cy, w, h));
                         } else {
-                            v.problems.push(format!("{}: no size line and no image to give the intrinsics a size", cp.display()));
+                            v.problems.push(format!(
+                                "{}: no size line and no image to give the intrinsics a size",
+                                cp.display()
+                            ));
                         }
                     }
                     Err(e) => v.exclude(format!("bad camera file: {e}")),
@@ -250,7 +316,9 @@ pub fn load_scene_with(path: &Path, opts: &LoadOptions, progress: &(dyn Fn(usize
         match meta.origin.or(opts.origin) {
             Some(origin) => Frame::Enu { origin },
             None => {
-                notes.push("cams/ without a geodetic origin in scene.json: local metric Z-up frame".into());
+                notes.push(
+                    "cams/ without a geodetic origin in scene.json: local metric Z-up frame".into(),
+                );
                 Frame::Local
             }
         }
@@ -267,7 +335,10 @@ pub fn load_scene_with(path: &Path, opts: &LoadOptions, progress: &(dyn Fn(usize
             let row = csv_rows.get(&v.name).filter(|r| r.invalid.is_none());
             match row.and_then(|r| Some(Geodetic::new(r.lat?, r.lon?, r.alt?))) {
                 Some(g) => Some((v.name.clone(), g)),
-                None => m.as_ref().and_then(|m| m.position).map(|g| (v.name.clone(), g)),
+                None => m
+                    .as_ref()
+                    .and_then(|m| m.position)
+                    .map(|g| (v.name.clone(), g)),
             }
         });
         match first {
@@ -318,9 +389,21 @@ pub fn load_scene_with(path: &Path, opts: &LoadOptions, progress: &(dyn Fn(usize
             }
         }
         // Rotation.
-        let csv_rot = row.and_then(|r| Some(c2w_from_yaw_pitch_roll_deg(r.yaw?, r.pitch?, r.roll.unwrap_or(0.0))));
+        let csv_rot = row.and_then(|r| {
+            Some(c2w_from_yaw_pitch_roll_deg(
+                r.yaw?,
+                r.pitch?,
+                r.roll.unwrap_or(0.0),
+            ))
+        });
         v.rotation_prior = csv_rot
-            .or_else(|| if enu.is_some() { meta_i.and_then(|m| m.rotation.map(|(r, _)| r)) } else { None })
+            .or_else(|| {
+                if enu.is_some() {
+                    meta_i.and_then(|m| m.rotation.map(|(r, _)| r))
+                } else {
+                    None
+                }
+            })
             .or_else(|| v.gt_c2w.map(|c| c.r));
         // Intrinsics.
         let (w, h) = (v.width, v.height);
@@ -330,9 +413,22 @@ pub fn load_scene_with(path: &Path, opts: &LoadOptions, progress: &(dyn Fn(usize
             if kw == 0 || kh == 0 {
                 return None;
             }
-            Some(Pinhole::new(fx, r.fy.unwrap_or(fx), r.cx.unwrap_or(0.5 * kw as f64), r.cy.unwrap_or(0.5 * kh as f64), kw, kh))
+            Some(Pinhole::new(
+                fx,
+                r.fy.unwrap_or(fx),
+                r.cx.unwrap_or(0.5 * kw as f64),
+                r.cy.unwrap_or(0.5 * kh as f64),
+                kw,
+                kh,
+            ))
         });
-        let scaled = |k: Pinhole| if w > 0 && h > 0 && (k.width, k.height) != (w, h) { k.resized(w, h) } else { k };
+        let scaled = |k: Pinhole| {
+            if w > 0 && h > 0 && (k.width, k.height) != (w, h) {
+                k.resized(w, h)
+            } else {
+                k
+            }
+        };
         if let Some(k) = csv_k {
             if k.is_valid() {
                 v.intrinsics = Some(scaled(k));
@@ -347,23 +443,41 @@ pub fn load_scene_with(path: &Path, opts: &LoadOptions, progress: &(dyn Fn(usize
             v.intrinsics = Some(k);
             v.intrinsics_source = src;
         }
-        v.height_above_ground = row.and_then(|r| r.rel_alt).or_else(|| meta_i.and_then(|m| m.height_above_ground));
+        v.height_above_ground = row
+            .and_then(|r| r.rel_alt)
+            .or_else(|| meta_i.and_then(|m| m.height_above_ground));
         // Usability.
         if v.width == 0 || v.height == 0 {
             v.exclude("image size unknown (no image file; give width and height in priors.csv)");
         } else if v.width < MIN_IMAGE_SIDE || v.height < MIN_IMAGE_SIDE {
-            v.exclude(format!("image is {}×{} px, smaller than the minimum {MIN_IMAGE_SIDE} px per side", v.width, v.height));
+            v.exclude(format!(
+                "image is {}×{} px, smaller than the minimum {MIN_IMAGE_SIDE} px per side",
+                v.width, v.height
+            ));
         }
         if v.translation_prior.is_none() {
             v.exclude("no position prior (no GPS in EXIF/XMP, no priors.csv row, no cams/ file)");
         }
     }
     if has_cams && cams_found == 0 {
-        notes.push(format!("{} holds no camera file matching an image", cams_dir.display()));
+        notes.push(format!(
+            "{} holds no camera file matching an image",
+            cams_dir.display()
+        ));
     }
-    Ok(Scene { root, kind, frame, meta, views, notes })
+    Ok(Scene {
+        root,
+        kind,
+        frame,
+        meta,
+        views,
+        notes,
+    })
 }
 
 fn file_name(p: &Path) -> String {
-    p.file_name().and_then(|n| n.to_str()).unwrap_or_default().to_string()
+    p.file_name()
+        .and_then(|n| n.to_str())
+        .unwrap_or_default()
+        .to_string()
 }

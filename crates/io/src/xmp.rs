@@ -21,7 +21,10 @@ impl XmpProps {
     /// A senseFly property as a number; the first of `keys` that is present.
     pub fn sensefly_f64(&self, keys: &[&str]) -> Option<f64> {
         keys.iter().find_map(|k| {
-            self.sensefly.iter().find(|(name, _)| name.eq_ignore_ascii_case(k)).and_then(|(_, v)| parse_number(v))
+            self.sensefly
+                .iter()
+                .find(|(name, _)| name.eq_ignore_ascii_case(k))
+                .and_then(|(_, v)| parse_number(v))
         })
     }
 }
@@ -31,7 +34,13 @@ pub fn parse_number(s: &str) -> Option<f64> {
     let t = s.trim();
     let end = t
         .char_indices()
-        .find(|&(i, c)| !(c.is_ascii_digit() || c == '.' || ((c == '+' || c == '-') && i == 0) || c == 'e' || c == 'E'))
+        .find(|&(i, c)| {
+            !(c.is_ascii_digit()
+                || c == '.'
+                || ((c == '+' || c == '-') && i == 0)
+                || c == 'e'
+                || c == 'E')
+        })
         .map(|(i, _)| i)
         .unwrap_or(t.len());
     let v: f64 = t[..end].parse().ok()?;
@@ -65,8 +74,15 @@ pub fn parse_xmp(xml: &str) -> XmpProps {
             Ok(Event::Start(e)) | Ok(Event::Empty(e)) => {
                 for attr in e.attributes().flatten() {
                     if let Some((is_dji, local)) = vendor_of(attr.key.as_ref()) {
-                        let value = attr.unescape_value().map(|v| v.into_owned()).unwrap_or_default();
-                        let map = if is_dji { &mut props.dji } else { &mut props.sensefly };
+                        let value = attr
+                            .unescape_value()
+                            .map(|v| v.into_owned())
+                            .unwrap_or_default();
+                        let map = if is_dji {
+                            &mut props.dji
+                        } else {
+                            &mut props.sensefly
+                        };
                         map.entry(local).or_insert(value);
                     }
                 }
@@ -74,9 +90,16 @@ pub fn parse_xmp(xml: &str) -> XmpProps {
             }
             Ok(Event::Text(t)) => {
                 if let Some((is_dji, local)) = open.take() {
-                    let value = t.unescape().map(|v| v.trim().to_string()).unwrap_or_default();
+                    let value = t
+                        .unescape()
+                        .map(|v| v.trim().to_string())
+                        .unwrap_or_default();
                     if !value.is_empty() {
-                        let map = if is_dji { &mut props.dji } else { &mut props.sensefly };
+                        let map = if is_dji {
+                            &mut props.dji
+                        } else {
+                            &mut props.sensefly
+                        };
                         map.entry(local).or_insert(value);
                     }
                 }

@@ -31,7 +31,11 @@ fn mirafiori_metadata_matches_exiftool() {
     for rec in exiftool_fixture() {
         let name = rec["FileName"].as_str().unwrap();
         let meta = read_jpeg_meta(&mirafiori().join("images").join(name)).unwrap();
-        assert_eq!((meta.width as f64, meta.height as f64), (num(&rec["ImageWidth"]), num(&rec["ImageHeight"])), "{name}");
+        assert_eq!(
+            (meta.width as f64, meta.height as f64),
+            (num(&rec["ImageWidth"]), num(&rec["ImageHeight"])),
+            "{name}"
+        );
         let pos = meta.position.unwrap();
         assert!((pos.lat - num(&rec["GPSLatitude"])).abs() < 1e-9, "{name}");
         assert!((pos.lon - num(&rec["GPSLongitude"])).abs() < 1e-9, "{name}");
@@ -49,34 +53,68 @@ fn mirafiori_metadata_matches_exiftool() {
         );
         let (r, _) = meta.rotation.unwrap();
         assert!(rotation_angle_between(&r, &want) < 1e-12);
-        assert_eq!(meta.capture_time.as_deref(), rec["DateTimeOriginal"].as_str());
+        assert_eq!(
+            meta.capture_time.as_deref(),
+            rec["DateTimeOriginal"].as_str()
+        );
     }
 }
 
 fn check_mirafiori_scene(path: &Path) {
     let scene = load_scene(path).unwrap();
     assert_eq!(scene.views.len(), 33);
-    assert_eq!(scene.n_used(), 33, "{:?}", scene.views.iter().filter_map(|v| v.excluded.clone()).collect::<Vec<_>>());
+    assert_eq!(
+        scene.n_used(),
+        33,
+        "{:?}",
+        scene
+            .views
+            .iter()
+            .filter_map(|v| v.excluded.clone())
+            .collect::<Vec<_>>()
+    );
     let fixture = exiftool_fixture();
     let first = &fixture[0];
-    let origin = Geodetic::new(num(&first["GPSLatitude"]), num(&first["GPSLongitude"]), num(&first["GPSAltitude"]));
+    let origin = Geodetic::new(
+        num(&first["GPSLatitude"]),
+        num(&first["GPSLongitude"]),
+        num(&first["GPSAltitude"]),
+    );
     match scene.frame {
-        Frame::Enu { origin: o } => assert!((o.lat - origin.lat).abs() < 1e-12 && (o.h - origin.h).abs() < 1e-9),
+        Frame::Enu { origin: o } => {
+            assert!((o.lat - origin.lat).abs() < 1e-12 && (o.h - origin.h).abs() < 1e-9)
+        }
         Frame::Local => panic!("expected an ENU frame"),
     }
     let enu = EnuFrame::new(origin);
     for v in &scene.views {
-        let rec = fixture.iter().find(|r| r["FileName"].as_str() == Some(&v.name)).unwrap();
-        let g = Geodetic::new(num(&rec["GPSLatitude"]), num(&rec["GPSLongitude"]), num(&rec["GPSAltitude"]));
+        let rec = fixture
+            .iter()
+            .find(|r| r["FileName"].as_str() == Some(&v.name))
+            .unwrap();
+        let g = Geodetic::new(
+            num(&rec["GPSLatitude"]),
+            num(&rec["GPSLongitude"]),
+            num(&rec["GPSAltitude"]),
+        );
         assert!((v.translation_prior.unwrap() - enu.geodetic_to_enu(&g)).norm() < 1e-6);
         let r = v.rotation_prior.unwrap();
         // Nadir (gimbal pitch −90 or −89.9): the optical axis points down.
-        assert!(r.column(2).dot(&Vec3::new(0.0, 0.0, -1.0)) > 0.5f64.to_radians().cos(), "{}", v.name);
+        assert!(
+            r.column(2).dot(&Vec3::new(0.0, 0.0, -1.0)) > 0.5f64.to_radians().cos(),
+            "{}",
+            v.name
+        );
         assert_eq!(v.intrinsics_source, IntrinsicsSource::XmpCalibration);
     }
     // The survey spans tens of metres, not kilometres (a sign error in lon/lat would show).
-    let xs: Vec<f64> = scene.views.iter().map(|v| v.translation_prior.unwrap().x).collect();
-    let span = xs.iter().cloned().fold(f64::MIN, f64::max) - xs.iter().cloned().fold(f64::MAX, f64::min);
+    let xs: Vec<f64> = scene
+        .views
+        .iter()
+        .map(|v| v.translation_prior.unwrap().x)
+        .collect();
+    let span =
+        xs.iter().cloned().fold(f64::MIN, f64::max) - xs.iter().cloned().fold(f64::MAX, f64::min);
     assert!(span > 5.0 && span < 200.0, "{span}");
 }
 
@@ -118,7 +156,9 @@ fn join_jpeg(segs: &[(u8, Vec<u8>)], scan: &[u8]) -> Vec<u8> {
 fn small_jpeg(w: u32, h: u32) -> Vec<u8> {
     let img = image::RgbImage::from_fn(w, h, |x, y| image::Rgb([(x * 3) as u8, (y * 5) as u8, 90]));
     let mut buf = Vec::new();
-    image::codecs::jpeg::JpegEncoder::new_with_quality(&mut buf, 85).encode_image(&img).unwrap();
+    image::codecs::jpeg::JpegEncoder::new_with_quality(&mut buf, 85)
+        .encode_image(&img)
+        .unwrap();
     buf
 }
 
@@ -138,28 +178,55 @@ fn odd_layouts_and_bad_files() {
     let dir = tempfile::tempdir().unwrap();
     let images = dir.path();
     let (small_segs, small_scan) = split_jpeg(&small_jpeg(160, 130));
-    let frame_segs: Vec<_> = small_segs.iter().filter(|(m, _)| *m != 0xE0).cloned().collect();
+    let frame_segs: Vec<_> = small_segs
+        .iter()
+        .filter(|(m, _)| *m != 0xE0)
+        .cloned()
+        .collect();
     let app1 = metadata_of("DJI_0010.JPG");
 
     // 1. Resized copy: EXIF and XMP describe 1600×1300, the file is 160×130.
     let mut segs = app1.clone();
     segs.extend(frame_segs.iter().cloned());
-    std::fs::write(images.join("a01_resized.jpg"), join_jpeg(&segs, &small_scan)).unwrap();
+    std::fs::write(
+        images.join("a01_resized.jpg"),
+        join_jpeg(&segs, &small_scan),
+    )
+    .unwrap();
     // 2. XMP before EXIF.
     let mut segs: Vec<_> = app1.iter().filter(|(_, p)| is_xmp(p)).cloned().collect();
     segs.extend(app1.iter().filter(|(_, p)| !is_xmp(p)).cloned());
     segs.extend(frame_segs.iter().cloned());
-    std::fs::write(images.join("a02_xmp_first.jpg"), join_jpeg(&segs, &small_scan)).unwrap();
+    std::fs::write(
+        images.join("a02_xmp_first.jpg"),
+        join_jpeg(&segs, &small_scan),
+    )
+    .unwrap();
     // 3. No EXIF: position from DJI XMP only.
     let mut segs: Vec<_> = app1.iter().filter(|(_, p)| is_xmp(p)).cloned().collect();
     segs.extend(frame_segs.iter().cloned());
-    std::fs::write(images.join("a03_xmp_only.jpg"), join_jpeg(&segs, &small_scan)).unwrap();
+    std::fs::write(
+        images.join("a03_xmp_only.jpg"),
+        join_jpeg(&segs, &small_scan),
+    )
+    .unwrap();
     // 4. No metadata at all.
     std::fs::write(images.join("a04_bare.jpg"), small_jpeg(160, 130)).unwrap();
     // 5. Truncated, 6. not a JPEG, 7. too small.
-    let full = join_jpeg(&{ let mut s = app1.clone(); s.extend(frame_segs.iter().cloned()); s }, &small_scan);
+    let full = join_jpeg(
+        &{
+            let mut s = app1.clone();
+            s.extend(frame_segs.iter().cloned());
+            s
+        },
+        &small_scan,
+    );
     std::fs::write(images.join("a05_truncated.jpg"), &full[..full.len() - 200]).unwrap();
-    std::fs::write(images.join("a06_not_jpeg.jpg"), b"GIF89a this is not a jpeg").unwrap();
+    std::fs::write(
+        images.join("a06_not_jpeg.jpg"),
+        b"GIF89a this is not a jpeg",
+    )
+    .unwrap();
     let (tiny_segs, tiny_scan) = split_jpeg(&small_jpeg(20, 20));
     let mut segs = app1.clone();
     segs.extend(tiny_segs.into_iter().filter(|(m, _)| *m != 0xE0));
@@ -171,7 +238,11 @@ fn odd_layouts_and_bad_files() {
     assert!(resized.is_used());
     assert_eq!((resized.width, resized.height), (160, 130));
     let k = resized.intrinsics.unwrap();
-    assert!((k.fx - 191.3333374).abs() < 1e-6 && (k.cx - 80.0).abs() < 1e-9 && (k.cy - 65.0).abs() < 1e-9);
+    assert!(
+        (k.fx - 191.3333374).abs() < 1e-6
+            && (k.cx - 80.0).abs() < 1e-9
+            && (k.cy - 65.0).abs() < 1e-9
+    );
     assert_eq!(k.width, 160);
     let xmp_first = get("a02_xmp_first");
     assert!(xmp_first.is_used() && xmp_first.intrinsics == resized.intrinsics);
@@ -184,12 +255,32 @@ fn odd_layouts_and_bad_files() {
     // Without EXIF there is no EXIF size: the calibration is taken at face value and refused
     // as implausible for a 160-px image (principal point far outside the centre).
     assert!(xmp_only.intrinsics.is_none());
-    assert!(xmp_only.problems.iter().any(|p| p.contains("does not fit")), "{:?}", xmp_only.problems);
+    assert!(
+        xmp_only.problems.iter().any(|p| p.contains("does not fit")),
+        "{:?}",
+        xmp_only.problems
+    );
     let bare = get("a04_bare");
-    assert!(bare.excluded.as_ref().unwrap().contains("no position prior"));
-    assert!(get("a05_truncated").excluded.as_ref().unwrap().contains("truncated"));
-    assert!(get("a06_not_jpeg").excluded.as_ref().unwrap().contains("not a JPEG"));
-    assert!(get("a07_tiny").excluded.as_ref().unwrap().contains("smaller than the minimum"));
+    assert!(bare
+        .excluded
+        .as_ref()
+        .unwrap()
+        .contains("no position prior"));
+    assert!(get("a05_truncated")
+        .excluded
+        .as_ref()
+        .unwrap()
+        .contains("truncated"));
+    assert!(get("a06_not_jpeg")
+        .excluded
+        .as_ref()
+        .unwrap()
+        .contains("not a JPEG"));
+    assert!(get("a07_tiny")
+        .excluded
+        .as_ref()
+        .unwrap()
+        .contains("smaller than the minimum"));
 }
 
 #[test]
@@ -214,11 +305,18 @@ fn priors_csv_plans_without_images_and_overrides_exif() {
     let names: Vec<&str> = scene.views.iter().map(|v| v.name.as_str()).collect();
     assert_eq!(names, ["p1.jpg", "p2.jpg", "p10.jpg"]);
     assert!(scene.views[0].is_used() && scene.views[1].is_used());
-    assert!(scene.views[2].excluded.as_ref().unwrap().contains("not finite"));
+    assert!(scene.views[2]
+        .excluded
+        .as_ref()
+        .unwrap()
+        .contains("not finite"));
     let p2 = &scene.views[1];
     assert!((p2.translation_prior.unwrap().y - 11.1).abs() < 0.1);
     assert_eq!(p2.intrinsics.unwrap().cx, 2000.0);
     assert_eq!(p2.height_above_ground, Some(80.0));
     // Also readable through the file path itself.
-    assert_eq!(load_scene(&dir.path().join("priors.csv")).unwrap().n_used(), 2);
+    assert_eq!(
+        load_scene(&dir.path().join("priors.csv")).unwrap().n_used(),
+        2
+    );
 }

@@ -1,6 +1,9 @@
 //! SLRF, the spatial large-scale reconstruction framework of GeoFF3D: footprint-guided
 //! chunking and centre-out ordering (`plan`), with inference, alignment and fusion built on it.
 
+// `!(x > 0.0)` is deliberate: unlike `x <= 0.0` it is also true for NaN, which must be refused.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
+
 pub mod error;
 pub mod plan;
 

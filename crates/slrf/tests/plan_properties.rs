@@ -20,8 +20,15 @@ fn check_invariants(plan: &geoff3d_slrf::Plan, n_used: usize) {
         let core: BTreeSet<_> = c.core_views.iter().collect();
         assert!(c.seam_views.iter().all(|s| !core.contains(s)));
     }
-    assert_eq!(core_count.len(), n_used, "every used view is core somewhere");
-    assert!(core_count.values().all(|&k| k == 1), "every view is core exactly once");
+    assert_eq!(
+        core_count.len(),
+        n_used,
+        "every used view is core somewhere"
+    );
+    assert!(
+        core_count.values().all(|&k| k == 1),
+        "every view is core exactly once"
+    );
     // Ids follow processing order; neighbour lists are symmetric.
     for (i, c) in plan.chunks.iter().enumerate() {
         assert_eq!((c.id, c.order), (i, i));
@@ -33,7 +40,11 @@ fn check_invariants(plan: &geoff3d_slrf::Plan, n_used: usize) {
     if plan.pipeline == Pipeline::Hierarchical {
         for c in &plan.chunks {
             for s in &c.seam_views {
-                assert!(c.neighbors.contains(&core_chunk[s]), "seam view of chunk {} from a non-neighbour", c.id);
+                assert!(
+                    c.neighbors.contains(&core_chunk[s]),
+                    "seam view of chunk {} from a non-neighbour",
+                    c.id
+                );
             }
         }
     }
@@ -44,25 +55,43 @@ fn grid_of_1000_views() {
     let scene = grid_scene(1000, 100.0);
     let plan = plan_scene(&scene, &PlanSettings::default(), &|_, _| {}).unwrap();
     check_invariants(&plan, 1000);
-    assert!(plan.chunks.iter().all(|c| c.core_views.len() <= plan.target_core && c.core_views.len() >= 8));
+    assert!(plan
+        .chunks
+        .iter()
+        .all(|c| c.core_views.len() <= plan.target_core && c.core_views.len() >= 8));
     // With 75 % / 60 % overlap every chunk has room for seams and gets them.
-    assert!(plan.chunks.iter().all(|c| c.core_views.len() + c.seam_views.len() == 30));
+    assert!(plan
+        .chunks
+        .iter()
+        .all(|c| c.core_views.len() + c.seam_views.len() == 30));
     // The first chunk is the one nearest the survey centre.
-    let s = scene.views.iter().map(|v| v.translation_prior.unwrap()).fold([0.0, 0.0], |a, p| [a[0] + p.x, a[1] + p.y]);
+    let s = scene
+        .views
+        .iter()
+        .map(|v| v.translation_prior.unwrap())
+        .fold([0.0, 0.0], |a, p| [a[0] + p.x, a[1] + p.y]);
     let mean = [s[0] / 1000.0, s[1] / 1000.0];
-    let d = |c: &geoff3d_slrf::plan::PlanChunk| ((c.centre[0] - mean[0]).powi(2) + (c.centre[1] - mean[1]).powi(2)).sqrt();
+    let d = |c: &geoff3d_slrf::plan::PlanChunk| {
+        ((c.centre[0] - mean[0]).powi(2) + (c.centre[1] - mean[1]).powi(2)).sqrt()
+    };
     let d0 = d(&plan.chunks[0]);
     assert!(plan.chunks.iter().all(|c| d(c) >= d0));
     // Deterministic.
     let again = plan_scene(&scene, &PlanSettings::default(), &|_, _| {}).unwrap();
-    assert_eq!(serde_json::to_string(&plan).unwrap(), serde_json::to_string(&again).unwrap());
+    assert_eq!(
+        serde_json::to_string(&plan).unwrap(),
+        serde_json::to_string(&again).unwrap()
+    );
 }
 
 #[test]
 fn other_sizes_and_chunk_limits_never_drop_views() {
     for (n, m) in [(37, 30), (250, 20), (500, 12), (64, 40), (3, 30), (2, 2)] {
         let scene = grid_scene(n, 80.0);
-        let settings = PlanSettings { max_views: m, ..Default::default() };
+        let settings = PlanSettings {
+            max_views: m,
+            ..Default::default()
+        };
         let plan = plan_scene(&scene, &settings, &|_, _| {}).unwrap();
         check_invariants(&plan, n);
     }
@@ -71,7 +100,10 @@ fn other_sizes_and_chunk_limits_never_drop_views() {
 #[test]
 fn temporal_partition() {
     let scene = grid_scene(200, 100.0);
-    let settings = PlanSettings { pipeline: Pipeline::Temporal, ..Default::default() };
+    let settings = PlanSettings {
+        pipeline: Pipeline::Temporal,
+        ..Default::default()
+    };
     let plan = plan_scene(&scene, &settings, &|_, _| {}).unwrap();
     check_invariants(&plan, 200);
     assert_eq!(plan.chunks[1].seam.len(), 8);
@@ -85,13 +117,17 @@ fn too_few_or_coincident_views_are_refused() {
     for v in &mut scene.views[1..] {
         v.exclude("test");
     }
-    let err = plan_scene(&scene, &PlanSettings::default(), &|_, _| {}).unwrap_err().to_string();
+    let err = plan_scene(&scene, &PlanSettings::default(), &|_, _| {})
+        .unwrap_err()
+        .to_string();
     assert!(err.contains("at least 2"), "{err}");
     let mut scene = grid_scene(5, 100.0);
     for v in &mut scene.views {
         v.translation_prior = Some(geoff3d_core::Vec3::new(1.0, 2.0, 3.0));
     }
-    let err = plan_scene(&scene, &PlanSettings::default(), &|_, _| {}).unwrap_err().to_string();
+    let err = plan_scene(&scene, &PlanSettings::default(), &|_, _| {})
+        .unwrap_err()
+        .to_string();
     assert!(err.contains("one point"), "{err}");
 }
 
@@ -105,8 +141,15 @@ fn mirafiori_plan() {
     // 33 views, target 21: two leaves along the strips.
     assert_eq!(plan.chunks.len(), 2);
     // Ground from the DJI relative altitude: ~44.5 m below the first camera.
-    assert_eq!(plan.ground_height.source, geoff3d_slrf::plan::GroundSource::RelativeAltitude);
-    assert!((plan.ground_height.value + 44.5).abs() < 1.0, "{:?}", plan.ground_height);
+    assert_eq!(
+        plan.ground_height.source,
+        geoff3d_slrf::plan::GroundSource::RelativeAltitude
+    );
+    assert!(
+        (plan.ground_height.value + 44.5).abs() < 1.0,
+        "{:?}",
+        plan.ground_height
+    );
     // Footprints of a 1913-px focal length at ~44.5 m: about 37 m × 30 m.
     let f = plan.views[0].footprint.unwrap();
     let (w, h) = (f[2] - f[0], f[3] - f[1]);
@@ -124,7 +167,10 @@ fn depth_footprints_fall_back_to_the_plane_without_depth_maps() {
     let mut settings = PlanSettings::default();
     settings.footprints.mode = FootprintMode::Depth;
     let plan = plan_scene(&scene, &settings, &|_, _| {}).unwrap();
-    assert!(plan.notes.iter().any(|n| n.contains("depth footprint unavailable")));
+    assert!(plan
+        .notes
+        .iter()
+        .any(|n| n.contains("depth footprint unavailable")));
     check_invariants(&plan, 40);
 }
 
@@ -140,8 +186,19 @@ fn depth_footprints_from_depth_maps() {
         v.intrinsics = Some(k);
         v.width = 80;
         v.height = 60;
-        let p = dir.path().join("depth").join(format!("{}.npy", geoff3d_io::natural::stem(&v.name)));
-        geoff3d_io::npy::write_npy(&p, &Map2 { width: 80, height: 60, data: vec![100.0; 4800] }).unwrap();
+        let p = dir
+            .path()
+            .join("depth")
+            .join(format!("{}.npy", geoff3d_io::natural::stem(&v.name)));
+        geoff3d_io::npy::write_npy(
+            &p,
+            &Map2 {
+                width: 80,
+                height: 60,
+                data: vec![100.0; 4800],
+            },
+        )
+        .unwrap();
         v.depth_path = Some(p);
     }
     let mut settings = PlanSettings::default();

@@ -24,12 +24,19 @@ pub enum BenchCommand {
 
 pub fn run(cmd: BenchCommand) -> Result<()> {
     match cmd {
-        BenchCommand::Plan { views, repeat, max_views } => bench_plan(&views, repeat.max(1), max_views),
+        BenchCommand::Plan {
+            views,
+            repeat,
+            max_views,
+        } => bench_plan(&views, repeat.max(1), max_views),
     }
 }
 
 fn bench_plan(sizes: &[usize], repeat: usize, max_views: usize) -> Result<()> {
-    let settings = PlanSettings { max_views, ..Default::default() };
+    let settings = PlanSettings {
+        max_views,
+        ..Default::default()
+    };
     println!("| views | chunks | seam views | plan time (median of {repeat}) | ns per N·log2 N |");
     println!("|---:|---:|---:|---:|---:|");
     for &n in sizes {
@@ -47,7 +54,12 @@ fn bench_plan(sizes: &[usize], repeat: usize, max_views: usize) -> Result<()> {
         let plan = last.expect("repeat ≥ 1");
         let seams: usize = plan.chunks.iter().map(|c| c.seam_views.len()).sum();
         let nlogn = n as f64 * (n as f64).log2().max(1.0);
-        println!("| {n} | {} | {seams} | {:.3} s | {:.1} |", plan.chunks.len(), t, t * 1e9 / nlogn);
+        println!(
+            "| {n} | {} | {seams} | {:.3} s | {:.1} |",
+            plan.chunks.len(),
+            t,
+            t * 1e9 / nlogn
+        );
     }
     Ok(())
 }

@@ -72,7 +72,11 @@ impl PlanOptions {
 fn parse_origin(s: &str) -> std::result::Result<Geodetic, String> {
     let parts: Vec<f64> = s
         .split(',')
-        .map(|p| p.trim().parse::<f64>().map_err(|_| format!("{p:?} is not a number")))
+        .map(|p| {
+            p.trim()
+                .parse::<f64>()
+                .map_err(|_| format!("{p:?} is not a number"))
+        })
         .collect::<std::result::Result<_, _>>()?;
     match parts.as_slice() {
         [lat, lon, h] => {
@@ -108,11 +112,12 @@ pub struct PlanArgs {
 /// Read a scene with a progress bar over its image headers.
 pub fn load_scene_with_progress(path: &Path, origin: Option<Geodetic>) -> Result<Scene> {
     let bar = progress::bar(0, "scanning");
-    let scene = geoff3d_io::scene::load_scene_with(path, &LoadOptions { origin }, &|done, total| {
-        bar.set_length(total as u64);
-        bar.set_position(done as u64);
-    })
-    .with_context(|| format!("cannot read scene {}", path.display()))?;
+    let scene =
+        geoff3d_io::scene::load_scene_with(path, &LoadOptions { origin }, &|done, total| {
+            bar.set_length(total as u64);
+            bar.set_position(done as u64);
+        })
+        .with_context(|| format!("cannot read scene {}", path.display()))?;
     bar.finish_and_clear();
     Ok(scene)
 }
@@ -153,7 +158,12 @@ fn stats(xs: &[usize]) -> String {
         return "-".into();
     }
     let f: Vec<f64> = xs.iter().map(|&x| x as f64).collect();
-    format!("{} / {} / {}", xs.iter().min().unwrap(), median(&f).unwrap(), xs.iter().max().unwrap())
+    format!(
+        "{} / {} / {}",
+        xs.iter().min().unwrap(),
+        median(&f).unwrap(),
+        xs.iter().max().unwrap()
+    )
 }
 
 /// The human summary of a plan.
@@ -165,10 +175,19 @@ pub fn summary(scene: &Scene, plan: &Plan) -> String {
         SceneKind::JpegFolder => "folder of images",
         SceneKind::PriorsOnly => "priors.csv only",
     };
-    let _ = writeln!(s, "scene      {} ({kind}), {} views", scene.root.display(), scene.views.len());
+    let _ = writeln!(
+        s,
+        "scene      {} ({kind}), {} views",
+        scene.root.display(),
+        scene.views.len()
+    );
     match scene.frame {
         Frame::Enu { origin } => {
-            let _ = writeln!(s, "frame      local ENU about lat {:.8}, lon {:.8}, h {:.3} m", origin.lat, origin.lon, origin.h);
+            let _ = writeln!(
+                s,
+                "frame      local ENU about lat {:.8}, lon {:.8}, h {:.3} m",
+                origin.lat, origin.lon, origin.h
+            );
         }
         Frame::Local => {
             let _ = writeln!(s, "frame      local metric Z-up (no geodetic origin)");
@@ -176,29 +195,55 @@ pub fn summary(scene: &Scene, plan: &Plan) -> String {
     }
     let used: Vec<&geoff3d_io::View> = scene.views.iter().filter(|v| v.is_used()).collect();
     let excluded: Vec<&geoff3d_io::View> = scene.views.iter().filter(|v| !v.is_used()).collect();
-    let _ = writeln!(s, "views      {} used, {} excluded", used.len(), excluded.len());
+    let _ = writeln!(
+        s,
+        "views      {} used, {} excluded",
+        used.len(),
+        excluded.len()
+    );
     for v in excluded.iter().take(40) {
-        let _ = writeln!(s, "  excluded {}: {}", v.name, v.excluded.as_deref().unwrap_or(""));
+        let _ = writeln!(
+            s,
+            "  excluded {}: {}",
+            v.name,
+            v.excluded.as_deref().unwrap_or("")
+        );
     }
     if excluded.len() > 40 {
         let _ = writeln!(s, "  … and {} more (see plan.json)", excluded.len() - 40);
     }
     let mut k_sources: BTreeMap<String, usize> = BTreeMap::new();
     for v in &used {
-        *k_sources.entry(format!("{:?}", v.intrinsics_source)).or_default() += 1;
+        *k_sources
+            .entry(format!("{:?}", v.intrinsics_source))
+            .or_default() += 1;
     }
     let mut alt: BTreeMap<String, usize> = BTreeMap::new();
     for v in &used {
-        *alt.entry(v.altitude_kind.map_or("unknown".into(), |a| format!("{a:?}"))).or_default() += 1;
+        *alt.entry(
+            v.altitude_kind
+                .map_or("unknown".into(), |a| format!("{a:?}")),
+        )
+        .or_default() += 1;
     }
-    let fmt_map = |m: &BTreeMap<String, usize>| m.iter().map(|(k, n)| format!("{k} {n}")).collect::<Vec<_>>().join(", ");
+    let fmt_map = |m: &BTreeMap<String, usize>| {
+        m.iter()
+            .map(|(k, n)| format!("{k} {n}"))
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
     let n_rot = used.iter().filter(|v| v.rotation_prior.is_some()).count();
     let nadir = used
         .iter()
         .filter_map(|v| v.rotation_prior)
         .filter(|r| -r[(2, 2)] > 10f64.to_radians().cos())
         .count();
-    let _ = writeln!(s, "priors     positions {} (altitude: {}), rotations {n_rot} ({nadir} nadir within 10°)", used.len(), fmt_map(&alt));
+    let _ = writeln!(
+        s,
+        "priors     positions {} (altitude: {}), rotations {n_rot} ({nadir} nadir within 10°)",
+        used.len(),
+        fmt_map(&alt)
+    );
     let _ = writeln!(s, "intrinsics {}", fmt_map(&k_sources));
     if let Some(v) = used.iter().find(|v| v.intrinsics.is_some()) {
         let k = v.intrinsics.unwrap();
@@ -218,15 +263,41 @@ pub fn summary(scene: &Scene, plan: &Plan) -> String {
         "plan       {:?}, M = {}, target core {}, footprints {:?}",
         plan.pipeline, plan.max_views, plan.target_core, plan.footprint_mode
     );
-    let sizes: Vec<usize> = plan.chunks.iter().map(|c| c.core.len() + c.seam.len()).collect();
+    let sizes: Vec<usize> = plan
+        .chunks
+        .iter()
+        .map(|c| c.core.len() + c.seam.len())
+        .collect();
     let cores: Vec<usize> = plan.chunks.iter().map(|c| c.core.len()).collect();
     let seams: Vec<usize> = plan.chunks.iter().map(|c| c.seam.len()).collect();
     let _ = writeln!(s, "chunks     {}", plan.chunks.len());
-    let _ = writeln!(s, "  views per chunk min / median / max   {}", stats(&sizes));
-    let _ = writeln!(s, "  core views                           {}", stats(&cores));
-    let _ = writeln!(s, "  seam views                           {} (total {})", stats(&seams), seams.iter().sum::<usize>());
-    let order: Vec<String> = plan.chunks.iter().take(30).map(|c| format!("{}[{}]", c.id, c.key)).collect();
-    let more = if plan.chunks.len() > 30 { format!(" … ({} more)", plan.chunks.len() - 30) } else { String::new() };
+    let _ = writeln!(
+        s,
+        "  views per chunk min / median / max   {}",
+        stats(&sizes)
+    );
+    let _ = writeln!(
+        s,
+        "  core views                           {}",
+        stats(&cores)
+    );
+    let _ = writeln!(
+        s,
+        "  seam views                           {} (total {})",
+        stats(&seams),
+        seams.iter().sum::<usize>()
+    );
+    let order: Vec<String> = plan
+        .chunks
+        .iter()
+        .take(30)
+        .map(|c| format!("{}[{}]", c.id, c.key))
+        .collect();
+    let more = if plan.chunks.len() > 30 {
+        format!(" … ({} more)", plan.chunks.len() - 30)
+    } else {
+        String::new()
+    };
     let _ = writeln!(s, "order      {}{more}", order.join(" → "));
     for n in &plan.notes {
         let _ = writeln!(s, "note       {n}");

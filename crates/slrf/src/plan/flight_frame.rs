@@ -23,19 +23,31 @@ impl FlightFrame {
     pub fn to_local(&self, p: [f64; 2]) -> [f64; 2] {
         let d = [p[0] - self.origin[0], p[1] - self.origin[1]];
         let c = self.across();
-        [d[0] * self.along[0] + d[1] * self.along[1], d[0] * c[0] + d[1] * c[1]]
+        [
+            d[0] * self.along[0] + d[1] * self.along[1],
+            d[0] * c[0] + d[1] * c[1],
+        ]
     }
 
     /// Flight frame → world XY.
     pub fn to_world(&self, q: [f64; 2]) -> [f64; 2] {
         let c = self.across();
-        [self.origin[0] + q[0] * self.along[0] + q[1] * c[0], self.origin[1] + q[0] * self.along[1] + q[1] * c[1]]
+        [
+            self.origin[0] + q[0] * self.along[0] + q[1] * c[0],
+            self.origin[1] + q[0] * self.along[1] + q[1] * c[1],
+        ]
     }
 
     /// Axis-aligned box of a world box's four corners in the flight frame.
     pub fn box_to_local(&self, b: [f64; 4]) -> [f64; 4] {
-        let corners = [[b[0], b[1]], [b[2], b[1]], [b[0], b[3]], [b[2], b[3]]].map(|p| self.to_local(p));
-        let mut out = [f64::INFINITY, f64::INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY];
+        let corners =
+            [[b[0], b[1]], [b[2], b[1]], [b[0], b[3]], [b[2], b[3]]].map(|p| self.to_local(p));
+        let mut out = [
+            f64::INFINITY,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::NEG_INFINITY,
+        ];
         for c in corners {
             out[0] = out[0].min(c[0]);
             out[1] = out[1].min(c[1]);
@@ -106,7 +118,10 @@ pub fn estimate_flight_frame(xy: &[[f64; 2]]) -> FlightFrame {
             *d = [-d[0], -d[1]];
         }
     }
-    FlightFrame { origin, along: dir.unwrap_or([1.0, 0.0]) }
+    FlightFrame {
+        origin,
+        along: dir.unwrap_or([1.0, 0.0]),
+    }
 }
 
 #[cfg(test)]
@@ -120,13 +135,21 @@ mod tests {
         let mut xy = Vec::new();
         for strip in 0..4 {
             for i in 0..20 {
-                let t = if strip % 2 == 0 { i as f64 } else { 19.0 - i as f64 } * 5.0;
+                let t = if strip % 2 == 0 {
+                    i as f64
+                } else {
+                    19.0 - i as f64
+                } * 5.0;
                 let q = strip as f64 * 10.0;
                 xy.push([t * c - q * s, t * s + q * c]);
             }
         }
         let f = estimate_flight_frame(&xy);
-        assert!((f.along[0].abs() - c).abs() < 0.02 && (f.along[1].abs() - s).abs() < 0.02, "{:?}", f.along);
+        assert!(
+            (f.along[0].abs() - c).abs() < 0.02 && (f.along[1].abs() - s).abs() < 0.02,
+            "{:?}",
+            f.along
+        );
         let l = f.to_local(xy[5]);
         let back = f.to_world(l);
         assert!((back[0] - xy[5][0]).abs() < 1e-9 && (back[1] - xy[5][1]).abs() < 1e-9);
@@ -134,7 +157,10 @@ mod tests {
 
     #[test]
     fn degenerate_inputs_fall_back() {
-        assert_eq!(estimate_flight_frame(&[[1.0, 1.0], [1.0, 1.0]]).along, [1.0, 0.0]);
+        assert_eq!(
+            estimate_flight_frame(&[[1.0, 1.0], [1.0, 1.0]]).along,
+            [1.0, 0.0]
+        );
         let f = estimate_flight_frame(&[[0.0, 0.0], [0.0, 5.0], [0.0, 10.0]]);
         assert!((f.along[1] - 1.0).abs() < 1e-12);
         // Oriented first → last.

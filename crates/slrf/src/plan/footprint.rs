@@ -63,7 +63,10 @@ pub struct Footprint {
 impl Footprint {
     /// A degenerate footprint at one point (used when nothing better is known).
     pub fn point(x: f64, y: f64) -> Self {
-        Self { bbox: [x, y, x, y], centre: [x, y] }
+        Self {
+            bbox: [x, y, x, y],
+            centre: [x, y],
+        }
     }
 }
 
@@ -71,7 +74,10 @@ impl Footprint {
 pub fn intrinsics_or_fallback(v: &View, hfov_deg: f64) -> (Pinhole, bool) {
     match v.intrinsics {
         Some(k) => (k, false),
-        None => (Pinhole::from_hfov_deg(hfov_deg, v.width.max(1), v.height.max(1)), true),
+        None => (
+            Pinhole::from_hfov_deg(hfov_deg, v.width.max(1), v.height.max(1)),
+            true,
+        ),
     }
 }
 
@@ -96,14 +102,25 @@ fn ground_point(c: &Vec3, d: &Vec3, ground: f64, cap: f64) -> Option<[f64; 2]> {
 
 /// `prior-plane` footprint of a camera at `c` with rotation `r` (camera-to-world).
 /// `None` when the camera is not above the ground.
-pub fn prior_plane_footprint(c: &Vec3, r: &Mat3, k: &Pinhole, ground: f64, s: &FootprintSettings) -> Option<Footprint> {
+pub fn prior_plane_footprint(
+    c: &Vec3,
+    r: &Mat3,
+    k: &Pinhole,
+    ground: f64,
+    s: &FootprintSettings,
+) -> Option<Footprint> {
     let hag = c.z - ground;
     if !(hag > 0.0) {
         return None;
     }
     let cap = s.horizon_cut * hag;
     let n = s.grid.max(2);
-    let mut bbox = [f64::INFINITY, f64::INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY];
+    let mut bbox = [
+        f64::INFINITY,
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+        f64::NEG_INFINITY,
+    ];
     for j in 0..n {
         for i in 0..n {
             let x = k.width as f64 * i as f64 / (n - 1) as f64;
@@ -136,7 +153,10 @@ pub fn heading_free_nadir_footprint(c: &Vec3, k: &Pinhole, ground: f64) -> Optio
     let hx = 0.5 * k.width as f64 / k.fx;
     let hy = 0.5 * k.height as f64 / k.fy;
     let r = hag * (hx * hx + hy * hy).sqrt();
-    Some(Footprint { bbox: [c.x - r, c.y - r, c.x + r, c.y + r], centre: [c.x, c.y] })
+    Some(Footprint {
+        bbox: [c.x - r, c.y - r, c.x + r, c.y + r],
+        centre: [c.x, c.y],
+    })
 }
 
 /// `depth` footprint: world points of the view's depth map (pose and intrinsics priors),
@@ -184,7 +204,12 @@ mod tests {
         let r = c2w_from_yaw_pitch_roll_deg(0.0, -90.0, 0.0);
         let c = Vec3::new(10.0, 20.0, 100.0);
         let f = prior_plane_footprint(&c, &r, &k, 0.0, &FootprintSettings::default()).unwrap();
-        let want = [10.0 - 100.0, 20.0 - 66.666_666, 10.0 + 100.0, 20.0 + 66.666_666];
+        let want = [
+            10.0 - 100.0,
+            20.0 - 66.666_666,
+            10.0 + 100.0,
+            20.0 + 66.666_666,
+        ];
         for (a, b) in f.bbox.iter().zip(want) {
             assert!((a - b).abs() < 1e-3, "{:?}", f.bbox);
         }
@@ -192,7 +217,10 @@ mod tests {
         // Heading 90 (east): the long image axis now runs north–south.
         let r = c2w_from_yaw_pitch_roll_deg(90.0, -90.0, 0.0);
         let f = prior_plane_footprint(&c, &r, &k, 0.0, &FootprintSettings::default()).unwrap();
-        assert!((f.bbox[3] - f.bbox[1] - 200.0).abs() < 1e-3 && (f.bbox[2] - f.bbox[0] - 133.333).abs() < 1e-2);
+        assert!(
+            (f.bbox[3] - f.bbox[1] - 200.0).abs() < 1e-3
+                && (f.bbox[2] - f.bbox[0] - 133.333).abs() < 1e-2
+        );
     }
 
     #[test]
@@ -202,9 +230,20 @@ mod tests {
         let r = c2w_from_yaw_pitch_roll_deg(0.0, 0.0, 0.0);
         let c = Vec3::new(0.0, 0.0, 50.0);
         let f = prior_plane_footprint(&c, &r, &k, 0.0, &FootprintSettings::default()).unwrap();
-        assert!(f.bbox[3] <= 150.0 + 1e-9 && f.bbox[3] > 100.0, "{:?}", f.bbox);
+        assert!(
+            f.bbox[3] <= 150.0 + 1e-9 && f.bbox[3] > 100.0,
+            "{:?}",
+            f.bbox
+        );
         assert!(f.bbox[1] >= 0.0, "camera looks north: nothing behind it");
         // Camera below the ground: no footprint.
-        assert!(prior_plane_footprint(&Vec3::new(0.0, 0.0, -1.0), &r, &k, 0.0, &FootprintSettings::default()).is_none());
+        assert!(prior_plane_footprint(
+            &Vec3::new(0.0, 0.0, -1.0),
+            &r,
+            &k,
+            0.0,
+            &FootprintSettings::default()
+        )
+        .is_none());
     }
 }

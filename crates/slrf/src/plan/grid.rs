@@ -25,7 +25,7 @@ pub fn grid_scene(n: usize, altitude: f64) -> Scene {
         .map(|i| {
             let strip = i / per_strip;
             let j = i % per_strip;
-            let forward = strip % 2 == 0;
+            let forward = strip.is_multiple_of(2);
             let pos = if forward { j } else { per_strip - 1 - j } as f64 * step;
             // Heading east (yaw 90) on even strips, west (yaw 270) on odd ones.
             let yaw = if forward { 90.0 } else { 270.0 };

@@ -14,8 +14,8 @@ pub mod tree;
 use crate::error::SlrfError;
 use flight_frame::{estimate_flight_frame, FlightFrame};
 use footprint::{
-    depth_footprint, heading_free_nadir_footprint, intrinsics_or_fallback, prior_plane_footprint, Footprint,
-    FootprintMode, FootprintSettings,
+    depth_footprint, heading_free_nadir_footprint, intrinsics_or_fallback, prior_plane_footprint,
+    Footprint, FootprintMode, FootprintSettings,
 };
 use geoff3d_core::stats::median;
 use geoff3d_core::{Geodetic, Vec3};
@@ -68,7 +68,9 @@ impl Default for PlanSettings {
 
 /// `target_core = max(1, min(M − 1, ⌊0.7·M⌋))`.
 pub fn target_core(max_views: usize) -> usize {
-    ((7 * max_views) / 10).min(max_views.saturating_sub(1)).max(1)
+    ((7 * max_views) / 10)
+        .min(max_views.saturating_sub(1))
+        .max(1)
 }
 
 /// Where the ground height came from.
@@ -131,7 +133,12 @@ pub struct PlanChunk {
 impl PlanChunk {
     /// Core and seam views in the stable order they are fed to the predictor.
     pub fn all_views(&self) -> Vec<usize> {
-        let mut v: Vec<usize> = self.core_views.iter().chain(&self.seam_views).copied().collect();
+        let mut v: Vec<usize> = self
+            .core_views
+            .iter()
+            .chain(&self.seam_views)
+            .copied()
+            .collect();
         v.sort_unstable();
         v
     }
@@ -162,20 +169,37 @@ impl Plan {
     }
 }
 
+/// A chunk before ordering: positions into the list of used views.
+struct RawChunk {
+    key: String,
+    region: Option<[f64; 4]>,
+    core: Vec<usize>,
+    seam: Vec<usize>,
+}
+
 /// Ground height for prior-plane footprints, in the order of SPEC-SLRF §1.
 pub fn ground_height(scene: &Scene, user: Option<f64>) -> GroundHeight {
     if let Some(g) = user {
-        return GroundHeight { value: g, source: GroundSource::User };
+        return GroundHeight {
+            value: g,
+            source: GroundSource::User,
+        };
     }
     let rel: Vec<f64> = scene
         .used_views()
         .filter_map(|(_, v)| Some(v.translation_prior?.z - v.height_above_ground?))
         .collect();
     if let Some(g) = median(&rel) {
-        return GroundHeight { value: g, source: GroundSource::RelativeAltitude };
+        return GroundHeight {
+            value: g,
+            source: GroundSource::RelativeAltitude,
+        };
     }
     if let Some(g) = scene.meta.ground_height.filter(|g| g.is_finite()) {
-        return GroundHeight { value: g, source: GroundSource::SceneJson };
+        return GroundHeight {
+            value: g,
+            source: GroundSource::SceneJson,
+        };
     }
     // Depth maps: median height of a sparse sample of a few views (cheap, and enough for a
     // plane that only shapes the footprints).
@@ -207,10 +231,16 @@ pub fn ground_height(scene: &Scene, user: Option<f64>) -> GroundHeight {
             })
             .collect();
         if let Some(g) = median(&zs) {
-            return GroundHeight { value: g, source: GroundSource::DepthMaps };
+            return GroundHeight {
+                value: g,
+                source: GroundSource::DepthMaps,
+            };
         }
     }
-    GroundHeight { value: 0.0, source: GroundSource::Default }
+    GroundHeight {
+        value: 0.0,
+        source: GroundSource::Default,
+    }
 }
 
 /// Plan a scene. `progress(done, total)` is called while footprints are computed.
@@ -220,20 +250,36 @@ pub fn plan_scene(
     progress: &(dyn Fn(usize, usize) + Sync),
 ) -> Result<Plan, SlrfError> {
     if settings.max_views < 2 {
-        return Err(SlrfError::Setting(format!("max_views must be at least 2 (got {})", settings.max_views)));
+        return Err(SlrfError::Setting(format!(
+            "max_views must be at least 2 (got {})",
+            settings.max_views
+        )));
     }
     let used: Vec<usize> = scene.used_views().map(|(i, _)| i).collect();
     if used.len() < 2 {
         return Err(SlrfError::TooFewViews(used.len()));
     }
-    let centres: Vec<Vec3> = used.iter().map(|&i| scene.views[i].translation_prior.expect("used views have priors")).collect();
-    let spread = centres.iter().map(|c| (c - centres[0]).norm()).fold(0.0, f64::max);
+    let centres: Vec<Vec3> = used
+        .iter()
+        .map(|&i| {
+            scene.views[i]
+                .translation_prior
+                .expect("used views have priors")
+        })
+        .collect();
+    let spread = centres
+        .iter()
+        .map(|c| (c - centres[0]).norm())
+        .fold(0.0, f64::max);
     if !(spread > 1e-6) {
         return Err(SlrfError::AllViewsAtOnePoint(used.len()));
     }
     let mut notes = Vec::new();
     let ground = ground_height(scene, settings.ground_height);
-    notes.push(format!("ground height {:.3} m (source: {:?})", ground.value, ground.source));
+    notes.push(format!(
+        "ground height {:.3} m (source: {:?})",
+        ground.value, ground.source
+    ));
 
     // Footprints.
     let fs = &settings.footprints;
@@ -248,11 +294,23 @@ pub fn plan_scene(
                 match v.rotation_prior {
                     Some(r) => match prior_plane_footprint(c, &r, &k, ground.value, fs) {
                         Some(f) => (f, None),
-                        None => (Footprint::point(c.x, c.y), Some("camera is not above the ground plane".to_string())),
+                        None => (
+                            Footprint::point(c.x, c.y),
+                            Some("camera is not above the ground plane".to_string()),
+                        ),
                     },
                     None => match heading_free_nadir_footprint(c, &k, ground.value) {
-                        Some(f) => (f, Some("no rotation prior: assumed a nadir camera of unknown heading".into())),
-                        None => (Footprint::point(c.x, c.y), Some("camera is not above the ground plane".to_string())),
+                        Some(f) => (
+                            f,
+                            Some(
+                                "no rotation prior: assumed a nadir camera of unknown heading"
+                                    .into(),
+                            ),
+                        ),
+                        None => (
+                            Footprint::point(c.x, c.y),
+                            Some("camera is not above the ground plane".to_string()),
+                        ),
                     },
                 }
             };
@@ -271,7 +329,10 @@ pub fn plan_scene(
             out
         })
         .collect();
-    let n_fallback_k = used.iter().filter(|&&i| scene.views[i].intrinsics.is_none()).count();
+    let n_fallback_k = used
+        .iter()
+        .filter(|&&i| scene.views[i].intrinsics.is_none())
+        .count();
     if n_fallback_k > 0 {
         notes.push(format!(
             "{n_fallback_k} views without intrinsics: assumed a {}° horizontal field of view",
@@ -296,11 +357,16 @@ pub fn plan_scene(
     let local_boxes: Vec<[f64; 4]> = footprints.iter().map(|f| ff.box_to_local(f.bbox)).collect();
     let names: Vec<String> = used.iter().map(|&i| scene.views[i].name.clone()).collect();
 
-    // Chunks as (key, region, core, seam) over positions in `used`.
-    let mut raw: Vec<(String, Option<[f64; 4]>, Vec<usize>, Vec<usize>)> = Vec::new();
+    // Chunks over positions in `used`, before ordering.
+    let mut raw: Vec<RawChunk> = Vec::new();
     match settings.pipeline {
         Pipeline::Hierarchical => {
-            let mut root = [f64::INFINITY, f64::INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY];
+            let mut root = [
+                f64::INFINITY,
+                f64::INFINITY,
+                f64::NEG_INFINITY,
+                f64::NEG_INFINITY,
+            ];
             for (b, c) in local_boxes.iter().zip(&local_centres) {
                 root[0] = root[0].min(b[0]).min(c[0]);
                 root[1] = root[1].min(b[1]).min(c[1]);
@@ -321,26 +387,46 @@ pub fn plan_scene(
             };
             let leaves = tree::build_tree(&local_centres, root, limits);
             let nbrs = seams::leaf_neighbours(&leaves, settings.neighbor_margin);
-            let seam_lists = seams::seam_views(&leaves, &nbrs, &local_boxes, &names, settings.max_views);
+            let seam_lists =
+                seams::seam_views(&leaves, &nbrs, &local_boxes, &names, settings.max_views);
             for (leaf, seam) in leaves.into_iter().zip(seam_lists) {
-                raw.push((leaf.key, Some(leaf.region), leaf.members, seam));
+                raw.push(RawChunk {
+                    key: leaf.key,
+                    region: Some(leaf.region),
+                    core: leaf.members,
+                    seam,
+                });
             }
         }
         Pipeline::Temporal => {
-            for (w, win) in temporal::temporal_windows(used.len(), settings.max_views, settings.temporal_overlap)
-                .into_iter()
-                .enumerate()
+            for (w, win) in temporal::temporal_windows(
+                used.len(),
+                settings.max_views,
+                settings.temporal_overlap,
+            )
+            .into_iter()
+            .enumerate()
             {
-                raw.push((format!("t{w}"), None, win.core, win.seam));
+                raw.push(RawChunk {
+                    key: format!("t{w}"),
+                    region: None,
+                    core: win.core,
+                    seam: win.seam,
+                });
             }
         }
     }
 
     // Order.
-    let chunk_centres: Vec<Vec3> =
-        raw.iter().map(|(_, _, core, _)| core.iter().map(|&p| centres[p]).sum::<Vec3>() / core.len() as f64).collect();
-    let chunk_views: Vec<Vec<usize>> = raw.iter().map(|(_, _, c, s)| c.iter().chain(s).copied().collect()).collect();
-    let keys: Vec<String> = raw.iter().map(|r| r.0.clone()).collect();
+    let chunk_centres: Vec<Vec3> = raw
+        .iter()
+        .map(|r| r.core.iter().map(|&p| centres[p]).sum::<Vec3>() / r.core.len() as f64)
+        .collect();
+    let chunk_views: Vec<Vec<usize>> = raw
+        .iter()
+        .map(|r| r.core.iter().chain(&r.seam).copied().collect())
+        .collect();
+    let keys: Vec<String> = raw.iter().map(|r| r.key.clone()).collect();
     let adjacency = order::chunk_adjacency(&chunk_views, &keys, &chunk_centres);
     let processing: Vec<usize> = match settings.pipeline {
         Pipeline::Hierarchical => {
@@ -358,7 +444,12 @@ pub fn plan_scene(
         .iter()
         .enumerate()
         .map(|(id, &c)| {
-            let (key, region, core, seam) = &raw[c];
+            let RawChunk {
+                key,
+                region,
+                core,
+                seam,
+            } = &raw[c];
             let mut neighbors: Vec<usize> = adjacency[c].iter().map(|&n| id_of[n]).collect();
             neighbors.sort_unstable();
             let ctr = chunk_centres[c];

@@ -48,7 +48,12 @@ pub fn chunk_adjacency(views: &[Vec<usize>], keys: &[String], centres: &[Vec3]) 
         if edges[c].is_empty() && n > 1 {
             let nearest = (0..n)
                 .filter(|&o| o != c)
-                .min_by(|&a, &b| (centres[a] - centres[c]).norm().total_cmp(&(centres[b] - centres[c]).norm()).then(a.cmp(&b)))
+                .min_by(|&a, &b| {
+                    (centres[a] - centres[c])
+                        .norm()
+                        .total_cmp(&(centres[b] - centres[c]).norm())
+                        .then(a.cmp(&b))
+                })
                 .expect("n > 1");
             link(&mut edges, c, nearest);
         }
@@ -56,7 +61,12 @@ pub fn chunk_adjacency(views: &[Vec<usize>], keys: &[String], centres: &[Vec3]) 
     for (c, e) in edges.iter_mut().enumerate() {
         e.sort_unstable();
         e.dedup();
-        e.sort_by(|&a, &b| (centres[a] - centres[c]).norm().total_cmp(&(centres[b] - centres[c]).norm()).then(a.cmp(&b)));
+        e.sort_by(|&a, &b| {
+            (centres[a] - centres[c])
+                .norm()
+                .total_cmp(&(centres[b] - centres[c]).norm())
+                .then(a.cmp(&b))
+        });
     }
     edges
 }
@@ -64,14 +74,21 @@ pub fn chunk_adjacency(views: &[Vec<usize>], keys: &[String], centres: &[Vec3]) 
 /// Breadth-first order from the chunk nearest `start_point`, neighbours in their sorted order;
 /// when the queue empties, restart from the unvisited chunk nearest the mean centre of the
 /// visited ones. Returns chunk indices in processing order.
-pub fn centre_out_order(adjacency: &[Vec<usize>], centres: &[Vec3], start_point: &Vec3) -> Vec<usize> {
+pub fn centre_out_order(
+    adjacency: &[Vec<usize>],
+    centres: &[Vec3],
+    start_point: &Vec3,
+) -> Vec<usize> {
     let n = adjacency.len();
     let mut visited = vec![false; n];
     let mut order = Vec::with_capacity(n);
     let nearest_unvisited = |visited: &[bool], p: &Vec3| {
-        (0..n)
-            .filter(|&c| !visited[c])
-            .min_by(|&a, &b| (centres[a] - p).norm().total_cmp(&(centres[b] - p).norm()).then(a.cmp(&b)))
+        (0..n).filter(|&c| !visited[c]).min_by(|&a, &b| {
+            (centres[a] - p)
+                .norm()
+                .total_cmp(&(centres[b] - p).norm())
+                .then(a.cmp(&b))
+        })
     };
     let mut sum = Vec3::zeros();
     let mut next_start = nearest_unvisited(&visited, start_point);
@@ -102,8 +119,13 @@ mod tests {
     fn starts_in_the_middle_and_spreads_out() {
         // Five chunks on a line sharing views with their neighbours.
         let views: Vec<Vec<usize>> = (0..5).map(|i| vec![2 * i, 2 * i + 1, 2 * i + 2]).collect();
-        let keys: Vec<String> = ["000", "001", "01", "10", "11"].iter().map(|s| s.to_string()).collect();
-        let centres: Vec<Vec3> = (0..5).map(|i| Vec3::new(i as f64 * 10.0, 0.0, 0.0)).collect();
+        let keys: Vec<String> = ["000", "001", "01", "10", "11"]
+            .iter()
+            .map(|s| s.to_string())
+            .collect();
+        let centres: Vec<Vec3> = (0..5)
+            .map(|i| Vec3::new(i as f64 * 10.0, 0.0, 0.0))
+            .collect();
         let adj = chunk_adjacency(&views, &keys, &centres);
         assert_eq!(adj[2], vec![1, 3]);
         let order = centre_out_order(&adj, &centres, &Vec3::new(20.0, 0.0, 0.0));
@@ -114,7 +136,11 @@ mod tests {
     fn disconnected_groups_are_all_visited() {
         let views = vec![vec![0], vec![1], vec![2]];
         let keys: Vec<String> = ["00", "01", "1"].iter().map(|s| s.to_string()).collect();
-        let centres = vec![Vec3::new(0.0, 0.0, 0.0), Vec3::new(1.0, 0.0, 0.0), Vec3::new(100.0, 0.0, 0.0)];
+        let centres = vec![
+            Vec3::new(0.0, 0.0, 0.0),
+            Vec3::new(1.0, 0.0, 0.0),
+            Vec3::new(100.0, 0.0, 0.0),
+        ];
         let adj = chunk_adjacency(&views, &keys, &centres);
         // The isolated chunk 2 links to its nearest centre.
         assert_eq!(adj[2], vec![1]);

@@ -21,7 +21,10 @@ pub fn render_plan(plan: &Plan, size: u32) -> Canvas {
     }
     let span = (hi[0] - lo[0]).max(hi[1] - lo[1]).max(1e-6);
     let margin = 0.04 * span;
-    let (lo, hi) = ([lo[0] - margin, lo[1] - margin], [hi[0] + margin, hi[1] + margin]);
+    let (lo, hi) = (
+        [lo[0] - margin, lo[1] - margin],
+        [hi[0] + margin, hi[1] + margin],
+    );
     let scale = size as f64 / (hi[0] - lo[0]).max(hi[1] - lo[1]);
     let w = (((hi[0] - lo[0]) * scale).ceil() as u32).clamp(16, size);
     let h = (((hi[1] - lo[1]) * scale).ceil() as u32).clamp(16, size);
@@ -39,7 +42,11 @@ pub fn render_plan(plan: &Plan, size: u32) -> Canvas {
         if let (Some(f), Some(c)) = (v.footprint, chunk_of[i]) {
             let (x0, y0) = px(f[0], f[1]);
             let (x1, y1) = px(f[2], f[3]);
-            canvas.polygon(&[(x0, y0), (x1, y0), (x1, y1), (x0, y1)], category_colour(c), 0.25);
+            canvas.polygon(
+                &[(x0, y0), (x1, y0), (x1, y1), (x0, y1)],
+                category_colour(c),
+                0.25,
+            );
         }
     }
     // Leaf regions (flight frame boxes drawn in the world).
@@ -63,7 +70,7 @@ pub fn render_plan(plan: &Plan, size: u32) -> Canvas {
         }
     }
     // Order numbers.
-    let glyph = ((size as f64 / 500.0).round() as i64).clamp(1, 4);
+    let glyph = ((size as f64 / 260.0).round() as i64).clamp(1, 8);
     for c in &plan.chunks {
         let (x, y) = px(c.centre[0], c.centre[1]);
         canvas.number(x, y, c.order, glyph, [0, 0, 0]);

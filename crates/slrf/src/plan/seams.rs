@@ -22,7 +22,11 @@ pub fn intersection_area(a: &[f64; 4], b: &[f64; 4]) -> f64 {
 pub fn leaf_neighbours(leaves: &[Leaf], margin: f64) -> Vec<Vec<usize>> {
     let tol = margin + 1e-9;
     let mut by_xmin: Vec<usize> = (0..leaves.len()).collect();
-    by_xmin.sort_by(|&a, &b| leaves[a].region[0].total_cmp(&leaves[b].region[0]).then(a.cmp(&b)));
+    by_xmin.sort_by(|&a, &b| {
+        leaves[a].region[0]
+            .total_cmp(&leaves[b].region[0])
+            .then(a.cmp(&b))
+    });
     let mut out = vec![Vec::new(); leaves.len()];
     for (pos, &i) in by_xmin.iter().enumerate() {
         let ri = &leaves[i].region;
@@ -69,11 +73,18 @@ pub fn seam_views(
                 .map(|v| {
                     let fp = &footprints[v];
                     let g = box_gap(fp, &leaf.region);
-                    (intersection_area(fp, &leaf.region), (g[0] * g[0] + g[1] * g[1]).sqrt(), v)
+                    (
+                        intersection_area(fp, &leaf.region),
+                        (g[0] * g[0] + g[1] * g[1]).sqrt(),
+                        v,
+                    )
                 })
                 .collect();
             cands.sort_by(|a, b| {
-                b.0.total_cmp(&a.0).then(a.1.total_cmp(&b.1)).then_with(|| names[a.2].cmp(&names[b.2])).then(a.2.cmp(&b.2))
+                b.0.total_cmp(&a.0)
+                    .then(a.1.total_cmp(&b.1))
+                    .then_with(|| names[a.2].cmp(&names[b.2]))
+                    .then(a.2.cmp(&b.2))
             });
             let mut seam: Vec<usize> = cands.into_iter().take(budget).map(|c| c.2).collect();
             seam.sort_unstable();
@@ -96,7 +107,11 @@ mod tests {
 
     #[test]
     fn corner_touching_leaves_are_neighbours_and_seams_rank_by_area() {
-        let leaf = |key: &str, r: [f64; 4], m: Vec<usize>| Leaf { key: key.into(), region: r, members: m };
+        let leaf = |key: &str, r: [f64; 4], m: Vec<usize>| Leaf {
+            key: key.into(),
+            region: r,
+            members: m,
+        };
         let leaves = vec![
             leaf("00", [0.0, 0.0, 1.0, 1.0], vec![0]),
             leaf("01", [1.0, 1.0, 2.0, 2.0], vec![1, 2]),
@@ -106,7 +121,12 @@ mod tests {
         assert_eq!(n, vec![vec![1], vec![0], vec![]]);
         let names: Vec<String> = ["a", "b", "c", "d"].iter().map(|s| s.to_string()).collect();
         // View 2's footprint overlaps leaf 0 more than view 1's.
-        let fps = [[0.0, 0.0, 1.0, 1.0], [0.9, 0.9, 1.5, 1.5], [0.5, 0.5, 1.5, 1.5], [5.0, 5.0, 6.0, 6.0]];
+        let fps = [
+            [0.0, 0.0, 1.0, 1.0],
+            [0.9, 0.9, 1.5, 1.5],
+            [0.5, 0.5, 1.5, 1.5],
+            [5.0, 5.0, 6.0, 6.0],
+        ];
         let seams = seam_views(&leaves, &n, &fps, &names, 2);
         assert_eq!(seams[0], vec![2]);
         assert_eq!(seams[1], Vec::<usize>::new(), "leaf 1 is full");

@@ -22,7 +22,10 @@ pub fn temporal_windows(n: usize, max_views: usize, overlap_ratio: f64) -> Vec<W
         if first_core >= end {
             break;
         }
-        out.push(Window { core: (first_core..end).collect(), seam: (start..first_core).collect() });
+        out.push(Window {
+            core: (first_core..end).collect(),
+            seam: (start..first_core).collect(),
+        });
         if end == n {
             break;
         }

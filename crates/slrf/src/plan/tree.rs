@@ -49,7 +49,10 @@ fn median_split(centres: &[[f64; 2]], members: &mut [usize], axis: usize, mid: u
         }
     };
     members.select_nth_unstable_by(mid, |&a, &b| key(a).total_cmp(&key(b)).then(a.cmp(&b)));
-    let max_left = members[..mid].iter().map(|&i| key(i)).fold(f64::NEG_INFINITY, f64::max);
+    let max_left = members[..mid]
+        .iter()
+        .map(|&i| key(i))
+        .fold(f64::NEG_INFINITY, f64::max);
     let min_right = key(members[mid]);
     0.5 * (max_left + min_right)
 }
@@ -65,10 +68,18 @@ pub fn build_tree(centres: &[[f64; 2]], root_region: [f64; 4], limits: TreeLimit
     let mut stack = vec![(String::new(), root_region, all)];
     while let Some((key, region, mut members)) = stack.pop() {
         let n = members.len();
-        let leaf_key = if key.is_empty() { "0".to_string() } else { key.clone() };
+        let leaf_key = if key.is_empty() {
+            "0".to_string()
+        } else {
+            key.clone()
+        };
         if n <= limits.target_core.max(1) || n < 2 {
             members.sort_unstable();
-            leaves.push(Leaf { key: leaf_key, region, members });
+            leaves.push(Leaf {
+                key: leaf_key,
+                region,
+                members,
+            });
             continue;
         }
         let axis = if key.is_empty() && extent(centres, &members, 0) > 1e-9 {
@@ -85,7 +96,11 @@ pub fn build_tree(centres: &[[f64; 2]], root_region: [f64; 4], limits: TreeLimit
                 mid = mid.clamp(min, n - min);
             } else if n <= limits.max_views {
                 members.sort_unstable();
-                leaves.push(Leaf { key: leaf_key, region, members });
+                leaves.push(Leaf {
+                    key: leaf_key,
+                    region,
+                    members,
+                });
                 continue;
             }
         }
@@ -111,20 +126,39 @@ mod tests {
     use super::*;
 
     fn grid(nx: usize, ny: usize) -> Vec<[f64; 2]> {
-        (0..ny).flat_map(|j| (0..nx).map(move |i| [i as f64 * 10.0, j as f64 * 8.0])).collect()
+        (0..ny)
+            .flat_map(|j| (0..nx).map(move |i| [i as f64 * 10.0, j as f64 * 8.0]))
+            .collect()
     }
 
     #[test]
     fn every_view_is_core_once_and_leaves_are_bounded() {
         let c = grid(40, 25);
-        let leaves = build_tree(&c, [-5.0, -4.0, 395.0, 196.0], TreeLimits { target_core: 21, min_chunk_size: 8, max_views: 30 });
+        let leaves = build_tree(
+            &c,
+            [-5.0, -4.0, 395.0, 196.0],
+            TreeLimits {
+                target_core: 21,
+                min_chunk_size: 8,
+                max_views: 30,
+            },
+        );
         let mut seen = vec![0; c.len()];
         for l in &leaves {
-            assert!(l.members.len() <= 21 && l.members.len() >= 8, "{}", l.members.len());
+            assert!(
+                l.members.len() <= 21 && l.members.len() >= 8,
+                "{}",
+                l.members.len()
+            );
             for &m in &l.members {
                 seen[m] += 1;
                 let p = c[m];
-                assert!(p[0] >= l.region[0] && p[0] <= l.region[2] && p[1] >= l.region[1] && p[1] <= l.region[3]);
+                assert!(
+                    p[0] >= l.region[0]
+                        && p[0] <= l.region[2]
+                        && p[1] >= l.region[1]
+                        && p[1] <= l.region[3]
+                );
             }
         }
         assert!(seen.iter().all(|&s| s == 1));
@@ -143,7 +177,15 @@ mod tests {
         // M = 20 ⇒ target 14: a node of 15 cannot split into two children of ≥ 8, so it
         // stays one leaf (the reference drops the smaller half).
         let c = grid(15, 1);
-        let leaves = build_tree(&c, [-1.0, -1.0, 141.0, 1.0], TreeLimits { target_core: 14, min_chunk_size: 8, max_views: 20 });
+        let leaves = build_tree(
+            &c,
+            [-1.0, -1.0, 141.0, 1.0],
+            TreeLimits {
+                target_core: 14,
+                min_chunk_size: 8,
+                max_views: 20,
+            },
+        );
         assert_eq!(leaves.len(), 1);
         assert_eq!(leaves[0].members.len(), 15);
         assert_eq!(leaves[0].key, "0");
@@ -152,7 +194,15 @@ mod tests {
     #[test]
     fn identical_centres_still_split() {
         let c = vec![[1.0, 1.0]; 50];
-        let leaves = build_tree(&c, [0.0, 0.0, 2.0, 2.0], TreeLimits { target_core: 21, min_chunk_size: 8, max_views: 30 });
+        let leaves = build_tree(
+            &c,
+            [0.0, 0.0, 2.0, 2.0],
+            TreeLimits {
+                target_core: 21,
+                min_chunk_size: 8,
+                max_views: 30,
+            },
+        );
         assert_eq!(leaves.iter().map(|l| l.members.len()).sum::<usize>(), 50);
         assert!(leaves.iter().all(|l| l.members.len() <= 21));
     }
