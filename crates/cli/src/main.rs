@@ -7,7 +7,11 @@ mod progress;
 use clap::{Parser, Subcommand};
 
 #[derive(Parser)]
-#[command(name = "geoff3d", version, about = "Large-scale UAV mapping with feed-forward 3D reconstruction (GeoFF3D + SLRF)")]
+#[command(
+    name = "geoff3d",
+    version,
+    about = "Large-scale UAV mapping with feed-forward 3D reconstruction (GeoFF3D + SLRF)"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -31,7 +35,10 @@ enum Command {
 
 fn main() {
     tracing_subscriber::fmt()
-        .with_env_filter(tracing_subscriber::EnvFilter::try_from_env("GEOFF3D_LOG").unwrap_or_else(|_| "warn".into()))
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_env("GEOFF3D_LOG")
+                .unwrap_or_else(|_| "warn".into()),
+        )
         .with_writer(std::io::stderr)
         .init();
     let cli = Cli::parse();

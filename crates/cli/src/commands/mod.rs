@@ -1,4 +1,7 @@
 //! One module per subcommand.
 
 pub mod bench;
+pub mod eval;
 pub mod plan;
+pub mod synth;
+pub mod weights;

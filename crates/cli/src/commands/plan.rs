@@ -136,6 +136,7 @@ pub fn plan_with_progress(scene: &Scene, settings: &PlanSettings) -> Result<Plan
 
 pub fn run(args: PlanArgs) -> Result<()> {
     let scene = load_scene_with_progress(&args.scene, args.options.origin)?;
+    report_exclusions_if_unplannable(&scene);
     let plan = plan_with_progress(&scene, &args.options.settings())?;
     print!("{}", summary(&scene, &plan));
     write_plan_json(&plan, &args.out)?;
@@ -145,6 +146,19 @@ pub fn run(args: PlanArgs) -> Result<()> {
         println!("wrote {}", p.display());
     }
     Ok(())
+}
+
+/// When too few views survive import, say why each was excluded before the error.
+pub fn report_exclusions_if_unplannable(scene: &Scene) {
+    if scene.n_used() < 2 {
+        for v in scene.views.iter().filter(|v| !v.is_used()) {
+            eprintln!(
+                "excluded {}: {}",
+                v.name,
+                v.excluded.as_deref().unwrap_or("")
+            );
+        }
+    }
 }
 
 /// Write plan.json (pretty-printed).

@@ -1,0 +1,148 @@
+//! `geoff3d eval`: score a reconstruction against ground truth (SPEC-EVAL.md), print a table
+//! and write `metrics.json`.
+
+use anyhow::{bail, Context, Result};
+use clap::Args;
+use geoff3d_eval::evaluate::{evaluate, EvalInput, EvalOptions};
+use geoff3d_eval::pose_metrics::NamedPose;
+use geoff3d_eval::scene_gt::{load_gt_scene, read_cloud, read_gt_views};
+use geoff3d_eval::{AlignMode, IcpInit};
+use geoff3d_io::cameras_json::read_cameras_json;
+use std::path::{Path, PathBuf};
+
+#[derive(Args, Debug)]
+#[command(
+    after_help = "Forms:\n  geoff3d eval OUTDIR --gt SCENE [--align paper|none|cameras] [--out metrics.json]\n  \
+    geoff3d eval --pred-points A.ply --gt-points B.ply [--pred-cameras cameras.json --gt-cameras SCENE_OR_cameras.json]"
+)]
+pub struct EvalArgs {
+    /// Run output directory holding `points.ply` and `cameras.json`.
+    pub outdir: Option<PathBuf>,
+    /// GT scene directory: `cams/` and either `gt_points.ply|.laz|.las` or `depth/`.
+    #[arg(long)]
+    pub gt: Option<PathBuf>,
+    /// Predicted cloud (.ply, .las, .laz), instead of OUTDIR.
+    #[arg(long)]
+    pub pred_points: Option<PathBuf>,
+    /// GT cloud (.ply, .las, .laz), instead of --gt.
+    #[arg(long)]
+    pub gt_points: Option<PathBuf>,
+    /// Predicted cameras (`cameras.json`).
+    #[arg(long)]
+    pub pred_cameras: Option<PathBuf>,
+    /// GT cameras: a scene directory with `cams/`, or a `cameras.json`.
+    #[arg(long)]
+    pub gt_cameras: Option<PathBuf>,
+    /// Alignment before scoring: paper (camera Sim(3) + point ICP), none, cameras.
+    #[arg(long, default_value = "paper")]
+    pub align: AlignMode,
+    /// Start of the point ICP of `--align paper`: identity (the reference protocol) or the
+    /// camera Sim(3) (for predictions far from the GT frame).
+    #[arg(long, default_value = "identity")]
+    pub icp_init: IcpInit,
+    /// Where to write the metrics (default: OUTDIR/metrics.json, or ./metrics.json).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Base seed of the sub-samples.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+}
+
+fn cameras_of_json(path: &Path) -> Result<Vec<NamedPose>> {
+    let file = read_cameras_json(path)?;
+    Ok(file
+        .cameras
+        .iter()
+        .map(|c| NamedPose {
+            name: c.name.clone(),
+            c2w: c.pose(),
+        })
+        .collect())
+}
+
+/// GT cameras from a scene directory (`cams/`) or a `cameras.json`.
+fn gt_cameras_of(path: &Path) -> Result<Vec<NamedPose>> {
+    if path.is_dir() {
+        Ok(read_gt_views(path)?
+            .into_iter()
+            .map(|v| NamedPose {
+                name: v.name,
+                c2w: v.c2w,
+            })
+            .collect())
+    } else {
+        cameras_of_json(path)
+    }
+}
+
+fn points_of(path: &Path, which: &str) -> Result<Vec<[f64; 3]>> {
+    let cloud = read_cloud(path).with_context(|| format!("reading the {which} cloud"))?;
+    if cloud.is_empty() {
+        bail!("{}: the {which} cloud has no point", path.display());
+    }
+    Ok(cloud.points)
+}
+
+pub fn run(args: EvalArgs) -> Result<()> {
+    let opts = EvalOptions {
+        align: args.align,
+        seed: args.seed,
+        icp_init: args.icp_init,
+        ..Default::default()
+    };
+    let mut notes = Vec::new();
+    let (input, default_out) = if let Some(outdir) = &args.outdir {
+        if args.pred_points.is_some() || args.gt_points.is_some() {
+            bail!("give either OUTDIR --gt SCENE or --pred-points/--gt-points, not both");
+        }
+        let Some(scene) = &args.gt else {
+            bail!("OUTDIR needs --gt SCENE (the ground-truth scene directory)")
+        };
+        let pred_points = points_of(&outdir.join("points.ply"), "predicted")?;
+        let cams_path = outdir.join("cameras.json");
+        let pred_cameras = if cams_path.is_file() {
+            Some(cameras_of_json(&cams_path)?)
+        } else {
+            notes.push(format!("{} not found", cams_path.display()));
+            None
+        };
+        let gt = load_gt_scene(scene, opts.max_points, opts.seed)?;
+        notes.extend(gt.notes);
+        let input = EvalInput {
+            pred_points,
+            gt_points: gt.points,
+            pred_cameras,
+            gt_cameras: Some(gt.cameras),
+            seam_edges: None,
+            notes,
+        };
+        (input, outdir.join("metrics.json"))
+    } else {
+        let (Some(pred), Some(gt)) = (&args.pred_points, &args.gt_points) else {
+            bail!("give OUTDIR --gt SCENE, or both --pred-points and --gt-points (see --help)");
+        };
+        if args.pred_cameras.is_some() != args.gt_cameras.is_some() {
+            bail!("--pred-cameras and --gt-cameras go together");
+        }
+        let input = EvalInput {
+            pred_points: points_of(pred, "predicted")?,
+            gt_points: points_of(gt, "GT")?,
+            pred_cameras: args
+                .pred_cameras
+                .as_deref()
+                .map(cameras_of_json)
+                .transpose()?,
+            gt_cameras: args.gt_cameras.as_deref().map(gt_cameras_of).transpose()?,
+            seam_edges: None,
+            notes,
+        };
+        (input, PathBuf::from("metrics.json"))
+    };
+    let report = evaluate(input, &opts)?;
+    print!("{}", report.table());
+    let out = args.out.unwrap_or(default_out);
+    let text = serde_json::to_string_pretty(&report.to_json())?;
+    std::fs::write(&out, text + "\n").with_context(|| format!("writing {}", out.display()))?;
+    eprintln!("metrics written to {}", out.display());
+    Ok(())
+}

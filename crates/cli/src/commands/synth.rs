@@ -1,0 +1,63 @@
+//! `geoff3d synth`: generate a simulated UAV scene (images, ground-truth cameras and depth,
+//! scene.json marked `"simulated": true`).
+
+use anyhow::Context as _;
+use clap::Args;
+use geoff3d_synth::{generate_scene, Preset, SynthOptions};
+use std::path::PathBuf;
+
+#[derive(Args)]
+pub struct SynthArgs {
+    /// Survey pattern: `block` (multi-strip lawnmower) or `corridor` (long line).
+    #[arg(long)]
+    pub preset: String,
+    /// Seed of every random choice (same seed ⇒ byte-identical scene).
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Exact number of views (default: 250 for block, 600 for corridor).
+    #[arg(long)]
+    pub views: Option<usize>,
+    #[arg(long, default_value_t = 518)]
+    pub width: u32,
+    #[arg(long, default_value_t = 392)]
+    pub height: u32,
+    /// Gimbal pitch in degrees, −90 = nadir (default: −90 for block, −60 for corridor).
+    #[arg(long, allow_hyphen_values = true)]
+    pub pitch: Option<f64>,
+    /// Output scene directory.
+    #[arg(long)]
+    pub out: PathBuf,
+}
+
+pub fn run(args: SynthArgs) -> anyhow::Result<()> {
+    let preset = Preset::parse(&args.preset)?;
+    let mut options = SynthOptions::new(preset, args.seed);
+    options.views = args.views;
+    options.width = args.width;
+    options.height = args.height;
+    options.pitch_deg = args.pitch;
+    let bar = crate::progress::bar(0, "rendering");
+    let started = std::time::Instant::now();
+    let written = generate_scene(&options, &args.out, &|n| bar.set_length(n as u64), &|| {
+        bar.inc(1)
+    })
+    .with_context(|| {
+        format!(
+            "generating the {} scene into {}",
+            preset.name(),
+            args.out.display()
+        )
+    })?;
+    bar.finish_and_clear();
+    let secs = started.elapsed().as_secs_f64();
+    let n = written.names.len();
+    println!(
+        "simulated {} scene: {n} views at {}×{} in {secs:.1} s ({:.1} views/s) → {}",
+        preset.name(),
+        options.width,
+        options.height,
+        n as f64 / secs.max(1e-9),
+        args.out.display()
+    );
+    Ok(())
+}

@@ -1,0 +1,105 @@
+//! `geoff3d weights inspect` and `geoff3d weights run` on the tiny parity fixtures.
+
+use std::path::PathBuf;
+use std::process::Command;
+
+fn fixtures() -> PathBuf {
+    PathBuf::from(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../../shared/fixtures/model"
+    ))
+}
+
+fn geoff3d() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_geoff3d"))
+}
+
+#[test]
+fn inspect_reports_variant_count_and_keys() {
+    let dir = fixtures().join("pi3x_tiny");
+    let out = geoff3d()
+        .args(["weights", "inspect"])
+        .arg(dir.join("weights.safetensors"))
+        .arg("--config")
+        .arg(dir.join("config.json"))
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(text.contains("variant: pi3x"), "{text}");
+    assert!(text.contains("parameters: 988705"), "{text}");
+    assert!(text.contains("tensors: 465"), "{text}");
+    assert!(
+        text.contains("missing: 0") && text.contains("unexpected: 0"),
+        "{text}"
+    );
+
+    // Against the full preset every key is mis-shaped: the command says so instead of failing.
+    let out = geoff3d()
+        .args(["weights", "inspect"])
+        .arg(dir.join("weights.safetensors"))
+        .output()
+        .unwrap();
+    assert!(out.status.success());
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        text.contains("checked against: pi3x") && !text.contains("mis-shaped: 0"),
+        "{text}"
+    );
+}
+
+#[test]
+fn run_writes_fixture_named_outputs() {
+    let dir = fixtures().join("pi3_tiny");
+    let tmp = tempfile::tempdir().unwrap();
+    let out_path = tmp.path().join("out.safetensors");
+    let out = geoff3d()
+        .args(["weights", "run", "--config"])
+        .arg(dir.join("config.json"))
+        .arg("--weights")
+        .arg(dir.join("weights.safetensors"))
+        .arg("--inputs")
+        .arg(dir.join("inputs.safetensors"))
+        .arg("--out")
+        .arg(&out_path)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let bytes = std::fs::read(&out_path).unwrap();
+    let header_len = u64::from_le_bytes(bytes[..8].try_into().unwrap()) as usize;
+    let header = String::from_utf8_lossy(&bytes[8..8 + header_len]);
+    for name in [
+        "points",
+        "local_points",
+        "conf",
+        "camera_poses",
+        "encoder.block_1",
+        "decoder.concat",
+        "point_head.raw",
+    ] {
+        assert!(
+            header.contains(&format!("\"{name}\"")),
+            "{name} missing from {header}"
+        );
+    }
+
+    let bad = geoff3d()
+        .args(["weights", "run", "--config", "pi3", "--weights"])
+        .arg(dir.join("weights.safetensors"))
+        .arg("--inputs")
+        .arg(dir.join("inputs.safetensors"))
+        .arg("--out")
+        .arg(&out_path)
+        .output()
+        .unwrap();
+    assert!(!bad.status.success());
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("mis-shaped"));
+}

@@ -1,0 +1,135 @@
+//! Forward time and peak RSS of the cases of the reference timings
+//! (`shared/fixtures/model/TIMINGS.md`): full-size Pi3 / Pi3X with synthetic weights on
+//! 224×224 views, and the tiny parity fixtures. Run one case per process so the peak RSS
+//! belongs to that case:
+//!
+//! ```text
+//! cargo run --release -p geoff3d-model --example bench_model -- pi3_n2
+//! ```
+//!
+//! Cases: pi3_n2 pi3_n4 pi3_n8 pi3x_n2 pi3x_n4 pi3x_n4_priors pi3_tiny pi3x_tiny geoff3d_tiny.
+
+use candle_core::{Device, Tensor};
+use geoff3d_model::params::{Params, SyntheticParams};
+use geoff3d_model::runner::{load_network, read_inputs};
+use geoff3d_model::{Inputs, ModelConfig, Network, Trace};
+use std::path::PathBuf;
+use std::time::Instant;
+
+fn peak_rss_gib() -> f64 {
+    let status = std::fs::read_to_string("/proc/self/status").unwrap_or_default();
+    status
+        .lines()
+        .find(|l| l.starts_with("VmHWM:"))
+        .and_then(|l| l.split_whitespace().nth(1))
+        .and_then(|kb| kb.parse::<f64>().ok())
+        .map(|kb| kb / (1024.0 * 1024.0))
+        .unwrap_or(f64::NAN)
+}
+
+/// Deterministic pseudo-random images in [0, 1].
+fn images(n: usize, side: usize) -> Tensor {
+    let data: Vec<f32> = (0..n * 3 * side * side)
+        .map(|i| ((i as f32 * 0.618_034).fract() + (i as f32 * 0.000_37).sin().abs()) * 0.5)
+        .collect();
+    Tensor::from_vec(data, (1, n, 3, side, side), &Device::Cpu).expect("image tensor")
+}
+
+/// The priors of the reference priors row: f = 0.9·W at the centre, 5° rotations, 0.5-unit
+/// steps along x, depths in [2, 3], all masks on.
+fn with_priors(mut inp: Inputs, n: usize, side: usize) -> Inputs {
+    let f = 0.9 * side as f32;
+    let c = side as f32 / 2.0;
+    let k: Vec<f32> = (0..n)
+        .flat_map(|_| [f, 0.0, c, 0.0, f, c, 0.0, 0.0, 1.0])
+        .collect();
+    let mut poses = Vec::new();
+    for i in 0..n {
+        let a = (5.0f32 * i as f32).to_radians();
+        poses.extend([
+            a.cos(),
+            0.0,
+            a.sin(),
+            0.5 * i as f32,
+            0.0,
+            1.0,
+            0.0,
+            0.0,
+            -a.sin(),
+            0.0,
+            a.cos(),
+            0.0,
+            0.0,
+            0.0,
+            0.0,
+            1.0,
+        ]);
+    }
+    let depths: Vec<f32> = (0..n * side * side)
+        .map(|i| 2.0 + (i as f32 * 0.377_19).fract())
+        .collect();
+    inp.intrinsics = Some(Tensor::from_vec(k, (1, n, 3, 3), &Device::Cpu).expect("K"));
+    inp.poses_c2w = Some(Tensor::from_vec(poses, (1, n, 4, 4), &Device::Cpu).expect("poses"));
+    inp.depths = Some(Tensor::from_vec(depths, (1, n, side, side), &Device::Cpu).expect("depths"));
+    inp.mask_depth = Some(vec![true; n]);
+    inp.mask_ray = Some(vec![true; n]);
+    inp.mask_pose = Some(vec![true; n]);
+    inp
+}
+
+fn main() {
+    let case = std::env::args().nth(1).unwrap_or_else(|| "pi3_tiny".into());
+    let t0 = Instant::now();
+    let (net, inputs, runs): (Network, Inputs, usize) = if case.ends_with("_tiny") {
+        let dir = PathBuf::from(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../../../shared/fixtures/model"
+        ))
+        .join(&case);
+        let cfg = ModelConfig::from_preset_or_file(dir.join("config.json").to_str().expect("path"))
+            .expect("config");
+        let (net, _) =
+            load_network(&cfg, &dir.join("weights.safetensors"), &Device::Cpu).expect("weights");
+        (
+            net,
+            read_inputs(&dir.join("inputs.safetensors"), &Device::Cpu).expect("inputs"),
+            5,
+        )
+    } else {
+        let (variant, rest) = case.split_once("_n").expect("case like pi3_n2");
+        let priors = rest.ends_with("_priors");
+        let n: usize = rest
+            .trim_end_matches("_priors")
+            .parse()
+            .expect("view count");
+        let cfg = ModelConfig::preset(variant).expect("preset");
+        let mut src = SyntheticParams {
+            device: Device::Cpu,
+        };
+        let net = Network::load(&cfg, &mut Params::new(&mut src), &Device::Cpu).expect("build");
+        let mut inputs = Inputs::images_only(images(n, 224));
+        if priors {
+            inputs = with_priors(inputs, n, 224);
+        }
+        (net, inputs, 3)
+    };
+    let construct = t0.elapsed().as_secs_f64();
+    let t = Instant::now();
+    net.forward(&inputs, &mut Trace::off()).expect("forward");
+    let warm = t.elapsed().as_secs_f64();
+    let mut times = Vec::new();
+    for _ in 0..runs {
+        let t = Instant::now();
+        net.forward(&inputs, &mut Trace::off()).expect("forward");
+        times.push(t.elapsed().as_secs_f64());
+    }
+    let mut sorted = times.clone();
+    sorted.sort_by(|a, b| a.total_cmp(b));
+    let median = sorted[sorted.len() / 2];
+    let runs: Vec<String> = times.iter().map(|t| format!("{t:.4}")).collect();
+    println!(
+        "| {case} | construct {construct:.3} s | warm-up {warm:.4} s | median {median:.4} s ({}) | peak RSS {:.2} GiB |",
+        runs.join(", "),
+        peak_rss_gib()
+    );
+}

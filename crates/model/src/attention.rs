@@ -1,0 +1,54 @@
+//! Scaled dot-product attention that never materialises a full score matrix: queries are
+//! processed in chunks sized so each chunk's scores stay within a fixed budget. Global
+//! decoder attention over a 30-view chunk (31,000 tokens) would otherwise need 62 GB.
+
+use crate::error::Result;
+use candle_core::{Tensor, D};
+
+/// Upper bound on the floats of one chunk of attention scores (32 MiB in f32).
+const SCORE_BUDGET: usize = 8 << 20;
+
+/// softmax(q·kᵀ·scale)·v for q (B, H, Lq, D), k and v (B, H, Lk, D); returns (B, H, Lq, D).
+pub fn attention(q: &Tensor, k: &Tensor, v: &Tensor, scale: f64) -> Result<Tensor> {
+    let (b, h, lq, _) = q.dims4()?;
+    let lk = k.dim(2)?;
+    let kt = k.t()?.contiguous()?;
+    let v = v.contiguous()?;
+    let rows = (SCORE_BUDGET / (b * h * lk).max(1)).max(1);
+    let one = |q: &Tensor| -> Result<Tensor> {
+        let scores = (q.contiguous()?.matmul(&kt)? * scale)?;
+        let probs = candle_nn::ops::softmax_last_dim(&scores)?;
+        Ok(probs.matmul(&v)?)
+    };
+    if lq <= rows {
+        return one(q);
+    }
+    let mut parts = Vec::with_capacity(lq.div_ceil(rows));
+    let mut start = 0;
+    while start < lq {
+        let len = rows.min(lq - start);
+        parts.push(one(&q.narrow(2, start, len)?)?);
+        start += len;
+    }
+    Ok(Tensor::cat(&parts, D::Minus2)?)
+}
+
+/// Split (B, L, 3·C) qkv into q, k, v of shape (B, H, L, C/H).
+pub fn split_qkv(qkv: &Tensor, heads: usize) -> Result<(Tensor, Tensor, Tensor)> {
+    let (b, l, c3) = qkv.dims3()?;
+    let hd = c3 / 3 / heads;
+    let qkv = qkv
+        .reshape((b, l, 3, heads, hd))?
+        .permute((2, 0, 3, 1, 4))?;
+    Ok((
+        qkv.get(0)?.contiguous()?,
+        qkv.get(1)?.contiguous()?,
+        qkv.get(2)?.contiguous()?,
+    ))
+}
+
+/// (B, H, L, Dh) → (B, L, H·Dh).
+pub fn merge_heads(x: &Tensor) -> Result<Tensor> {
+    let (b, h, l, d) = x.dims4()?;
+    Ok(x.transpose(1, 2)?.contiguous()?.reshape((b, l, h * d))?)
+}

@@ -1,0 +1,112 @@
+//! What a checkpoint holds, compared with what a network of a given config needs, without
+//! loading any tensor data (`geoff3d weights inspect`).
+
+use crate::config::{ModelConfig, Variant};
+use crate::error::Result;
+use crate::network::Network;
+use crate::params::{Params, ShapeRecorder, TensorEntry, WeightFile};
+use candle_core::Device;
+use std::collections::{BTreeMap, HashMap};
+use std::path::Path;
+
+/// Every parameter (and persistent buffer) of `cfg`'s network in `state_dict()` order, from the
+/// config alone: modules receive zero-stride placeholders, so nothing of the model's size is
+/// allocated.
+pub fn parameter_manifest(cfg: &ModelConfig) -> Result<Vec<(String, Vec<usize>)>> {
+    let mut rec = ShapeRecorder::new();
+    Network::load(cfg, &mut Params::new(&mut rec), &Device::Cpu)?;
+    Ok(rec.entries)
+}
+
+/// The variant a checkpoint's keys belong to.
+pub fn detect_variant(entries: &[TensorEntry]) -> Option<Variant> {
+    let has = |k: &str| entries.iter().any(|e| e.name == k);
+    if has("world_translation_encoder.net.0.weight") {
+        Some(Variant::Geoff3d)
+    } else if has("metric_token") || has("pose_inject_blk.0.norm1.weight") {
+        Some(Variant::Pi3x)
+    } else if has("point_head.proj.weight") {
+        Some(Variant::Pi3)
+    } else {
+        None
+    }
+}
+
+/// Buffers that are stored in the state dict but are not parameters.
+fn is_buffer(name: &str) -> bool {
+    name == "image_mean" || name == "image_std"
+}
+
+pub struct InspectReport {
+    pub variant: Option<Variant>,
+    pub tensors: usize,
+    /// Values of all parameters (buffers excluded).
+    pub parameters: usize,
+    /// Tensor count per stored dtype.
+    pub dtypes: BTreeMap<String, usize>,
+    /// Config the keys were checked against.
+    pub config_name: String,
+    pub missing: Vec<String>,
+    pub mismatched: Vec<String>,
+    pub unexpected: Vec<String>,
+}
+
+/// Inspect a checkpoint; keys are checked against `cfg`, or against the full preset of the
+/// detected variant when no config is given.
+pub fn inspect(path: &Path, cfg: Option<&ModelConfig>) -> Result<InspectReport> {
+    let file = WeightFile::open(path)?;
+    let entries = file.entries();
+    let variant = detect_variant(entries);
+    let mut dtypes = BTreeMap::new();
+    for e in entries {
+        *dtypes
+            .entry(format!("{:?}", e.dtype).to_lowercase())
+            .or_insert(0) += 1;
+    }
+    let parameters = entries
+        .iter()
+        .filter(|e| !is_buffer(&e.name))
+        .map(|e| e.shape.iter().product::<usize>())
+        .sum();
+    let reference = match (cfg, variant) {
+        (Some(c), _) => Some(c.clone()),
+        (None, Some(v)) => ModelConfig::preset(v.name()),
+        (None, None) => None,
+    };
+    let (mut missing, mut mismatched, mut unexpected) = (Vec::new(), Vec::new(), Vec::new());
+    let config_name = reference
+        .as_ref()
+        .map(|c| c.model.clone())
+        .unwrap_or_else(|| "none (variant not recognised)".into());
+    if let Some(c) = &reference {
+        let want = parameter_manifest(c)?;
+        let have: HashMap<&str, &TensorEntry> =
+            entries.iter().map(|e| (e.name.as_str(), e)).collect();
+        for (name, shape) in &want {
+            match have.get(name.as_str()) {
+                None => missing.push(name.clone()),
+                Some(e) if &e.shape != shape => {
+                    mismatched.push(format!("{name}: file {:?} vs model {:?}", e.shape, shape))
+                }
+                Some(_) => {}
+            }
+        }
+        let wanted: std::collections::HashSet<&str> =
+            want.iter().map(|(n, _)| n.as_str()).collect();
+        unexpected = entries
+            .iter()
+            .filter(|e| !wanted.contains(e.name.as_str()))
+            .map(|e| e.name.clone())
+            .collect();
+    }
+    Ok(InspectReport {
+        variant,
+        tensors: entries.len(),
+        parameters,
+        dtypes,
+        config_name,
+        missing,
+        mismatched,
+        unexpected,
+    })
+}

@@ -1,0 +1,32 @@
+//! GeoFF3D, Pi3X and Pi3 in candle.
+//!
+//! One configurable implementation ([`network::Network`]) of the shared trunk (DINOv2 encoder
+//! with registers, alternating frame/global decoder with 2-D RoPE) and the heads of each
+//! variant, loaded by the official state-dict names from safetensors or `.pth` checkpoints.
+//! Sizes come from a [`config::ModelConfig`]: the parity fixtures' `config.json` or the presets of
+//! the released models.
+
+pub mod attention;
+pub mod blocks;
+pub mod config;
+pub mod device;
+pub mod error;
+pub mod heads;
+pub mod inspect;
+pub mod layers;
+pub mod network;
+pub mod params;
+pub mod pose_inject;
+pub mod posembed;
+pub mod predictor;
+pub mod preprocess;
+pub mod priors;
+pub mod rope;
+pub mod runner;
+pub mod trace;
+pub mod vit;
+
+pub use config::{ModelConfig, Variant};
+pub use error::{ModelError, Result};
+pub use network::{Inputs, Network, Outputs};
+pub use trace::Trace;

@@ -1,0 +1,368 @@
+//! Where parameters come from: a checkpoint file (memory-mapped safetensors or PyTorch `.pth`),
+//! an in-memory map, a shape recorder (the full-size manifests without allocating) or
+//! deterministic synthetic values (benchmarks). Modules ask for tensors by their official
+//! state-dict name and shape, in `state_dict()` order.
+
+use crate::error::{Ctx, ModelError, Result};
+use candle_core::{DType, Device, Tensor};
+use std::collections::{BTreeMap, BTreeSet, HashMap};
+use std::path::{Path, PathBuf};
+
+/// Supplies one named parameter of a given shape.
+pub trait ParamSource {
+    fn get(&mut self, name: &str, shape: &[usize]) -> Result<Tensor>;
+}
+
+/// A [`ParamSource`] scoped to a name prefix (`encoder.blocks.3.` …).
+pub struct Params<'a> {
+    src: &'a mut dyn ParamSource,
+    prefix: String,
+}
+
+impl<'a> Params<'a> {
+    pub fn new(src: &'a mut dyn ParamSource) -> Self {
+        Self {
+            src,
+            prefix: String::new(),
+        }
+    }
+
+    /// A sub-scope: `pp("blocks").pp(3)` asks for `blocks.3.*`.
+    pub fn pp(&mut self, name: impl std::fmt::Display) -> Params<'_> {
+        Params {
+            src: &mut *self.src,
+            prefix: format!("{}{}.", self.prefix, name),
+        }
+    }
+
+    /// Like [`Params::pp`], consuming `self` so scopes can be chained into a binding.
+    pub fn into_pp(self, name: impl std::fmt::Display) -> Params<'a> {
+        Params {
+            src: self.src,
+            prefix: format!("{}{}.", self.prefix, name),
+        }
+    }
+
+    pub fn get(&mut self, name: &str, shape: &[usize]) -> Result<Tensor> {
+        let full = format!("{}{}", self.prefix, name);
+        self.src.get(&full, shape)
+    }
+}
+
+/// A zero-stride placeholder of any shape: it costs one float whatever its size.
+fn placeholder(shape: &[usize], device: &Device) -> Result<Tensor> {
+    Tensor::zeros((), DType::F32, device)
+        .and_then(|t| t.broadcast_as(shape))
+        .ctx("parameter placeholder")
+}
+
+/// Records every requested name and shape, in request order, and returns placeholders.
+pub struct ShapeRecorder {
+    pub entries: Vec<(String, Vec<usize>)>,
+}
+
+impl ShapeRecorder {
+    pub fn new() -> Self {
+        Self {
+            entries: Vec::new(),
+        }
+    }
+}
+
+impl Default for ShapeRecorder {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl ParamSource for ShapeRecorder {
+    fn get(&mut self, name: &str, shape: &[usize]) -> Result<Tensor> {
+        self.entries.push((name.to_string(), shape.to_vec()));
+        placeholder(shape, &Device::Cpu)
+    }
+}
+
+/// Deterministic pseudo-random parameters (a hash of the name and index), scaled like a
+/// trained network: weights ~ ±1/√fan_in, norms ≈ 1, LayerScale 0.1, position embeddings O(1).
+/// Used for timing the full-size networks without a checkpoint.
+pub struct SyntheticParams {
+    pub device: Device,
+}
+
+fn splitmix(mut x: u64) -> u64 {
+    x = x.wrapping_add(0x9E37_79B9_7F4A_7C15);
+    x = (x ^ (x >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    x = (x ^ (x >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    x ^ (x >> 31)
+}
+
+impl ParamSource for SyntheticParams {
+    fn get(&mut self, name: &str, shape: &[usize]) -> Result<Tensor> {
+        let n: usize = shape.iter().product();
+        let seed = name.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| {
+            (h ^ b as u64).wrapping_mul(0x100_0000_01b3)
+        });
+        let leaf = name.rsplit('.').next().unwrap_or(name);
+        let (offset, amplitude) = if name == "image_mean" {
+            return Tensor::from_vec(vec![0.485f32, 0.456, 0.406], shape, &self.device).ctx(name);
+        } else if name == "image_std" {
+            return Tensor::from_vec(vec![0.229f32, 0.224, 0.225], shape, &self.device).ctx(name);
+        } else if leaf == "gamma" {
+            (0.1, 0.05)
+        } else if shape.len() == 1 && leaf == "weight" {
+            (1.0, 0.1)
+        } else if leaf == "bias" {
+            (0.0, 0.02)
+        } else if shape.len() >= 2 && leaf == "weight" {
+            let fan_in: usize = shape[1..].iter().product();
+            (0.0, 1.0 / (fan_in as f32).sqrt())
+        } else {
+            (0.0, 0.5)
+        };
+        let data: Vec<f32> = (0..n as u64)
+            .map(|i| {
+                let u = (splitmix(seed ^ i.wrapping_mul(0x2545_F491_4F6C_DD1D)) >> 40) as f32
+                    / (1u64 << 24) as f32;
+                offset + amplitude * (2.0 * u - 1.0) * 1.732
+            })
+            .collect();
+        Tensor::from_vec(data, shape, &self.device).ctx(name)
+    }
+}
+
+/// Name, shape and stored dtype of one tensor of a checkpoint.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct TensorEntry {
+    pub name: String,
+    pub shape: Vec<usize>,
+    pub dtype: DType,
+}
+
+enum Backing {
+    Safetensors(candle_core::safetensors::MmapedSafetensors),
+    Pth(candle_core::pickle::PthTensors),
+    Memory(HashMap<String, Tensor>),
+}
+
+/// A checkpoint: memory-mapped safetensors, a PyTorch `.pth` (state dict under `model` or
+/// bare), or tensors already in memory.
+pub struct WeightFile {
+    path: PathBuf,
+    backing: Backing,
+    entries: Vec<TensorEntry>,
+}
+
+impl WeightFile {
+    pub fn open(path: &Path) -> Result<Self> {
+        let bad = |reason: String| ModelError::WeightFile {
+            path: path.to_path_buf(),
+            reason,
+        };
+        if !path.is_file() {
+            return Err(bad("no such file".into()));
+        }
+        let is_pth = matches!(
+            path.extension().and_then(|e| e.to_str()),
+            Some("pth" | "pt" | "bin" | "ckpt")
+        );
+        let (backing, mut entries) = if is_pth {
+            // GeoFF3D stores {"model": state_dict, ...}; other checkpoints are a bare state dict.
+            let pth = match candle_core::pickle::PthTensors::new(path, Some("model")) {
+                Ok(p) if !p.tensor_infos().is_empty() => p,
+                _ => candle_core::pickle::PthTensors::new(path, None)
+                    .map_err(|e| bad(e.to_string()))?,
+            };
+            let entries = pth
+                .tensor_infos()
+                .values()
+                .map(|ti| TensorEntry {
+                    name: ti.name.clone(),
+                    shape: ti.layout.shape().dims().to_vec(),
+                    dtype: ti.dtype,
+                })
+                .collect();
+            (Backing::Pth(pth), entries)
+        } else {
+            // SAFETY: the file is mapped read-only; it must not be truncated while in use, the
+            // usual condition of every memory-mapped checkpoint reader.
+            let st = unsafe { candle_core::safetensors::MmapedSafetensors::new(path) }
+                .map_err(|e| bad(e.to_string()))?;
+            let mut entries = Vec::new();
+            for (name, view) in st.tensors() {
+                let dtype = DType::try_from(view.dtype())
+                    .map_err(|e| bad(format!("tensor {name}: {e}")))?;
+                entries.push(TensorEntry {
+                    name,
+                    shape: view.shape().to_vec(),
+                    dtype,
+                });
+            }
+            (Backing::Safetensors(st), entries)
+        };
+        entries.sort_by(|a, b| a.name.cmp(&b.name));
+        Ok(Self {
+            path: path.to_path_buf(),
+            backing,
+            entries,
+        })
+    }
+
+    /// Tensors already in memory (tests, converted checkpoints).
+    pub fn from_tensors(origin: &Path, tensors: HashMap<String, Tensor>) -> Self {
+        let mut entries: Vec<TensorEntry> = tensors
+            .iter()
+            .map(|(k, t)| TensorEntry {
+                name: k.clone(),
+                shape: t.dims().to_vec(),
+                dtype: t.dtype(),
+            })
+            .collect();
+        entries.sort_by(|a, b| a.name.cmp(&b.name));
+        Self {
+            path: origin.to_path_buf(),
+            backing: Backing::Memory(tensors),
+            entries,
+        }
+    }
+
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// Every tensor of the file, sorted by name.
+    pub fn entries(&self) -> &[TensorEntry] {
+        &self.entries
+    }
+
+    fn entry(&self, name: &str) -> Option<&TensorEntry> {
+        self.entries
+            .binary_search_by(|e| e.name.as_str().cmp(name))
+            .ok()
+            .map(|i| &self.entries[i])
+    }
+
+    /// Load one tensor, converted to f32 on `device`.
+    pub fn load(&self, name: &str, device: &Device) -> Result<Tensor> {
+        let bad = |reason: String| ModelError::WeightFile {
+            path: self.path.clone(),
+            reason: format!("tensor {name}: {reason}"),
+        };
+        let t = match &self.backing {
+            Backing::Safetensors(st) => st
+                .load(name, &Device::Cpu)
+                .map_err(|e| bad(e.to_string()))?,
+            Backing::Pth(p) => p
+                .get(name)
+                .map_err(|e| bad(e.to_string()))?
+                .ok_or_else(|| bad("not in file".into()))?,
+            Backing::Memory(m) => m
+                .get(name)
+                .cloned()
+                .ok_or_else(|| bad("not in file".into()))?,
+        };
+        t.to_dtype(DType::F32)
+            .and_then(|t| t.to_device(device))
+            .map_err(|e| bad(e.to_string()))
+    }
+}
+
+/// What a model build took from a checkpoint.
+#[derive(Clone, Debug, Default)]
+pub struct LoadReport {
+    /// Parameters the model needs that the file lacks.
+    pub missing: Vec<String>,
+    /// Tensors whose stored shape differs: `name: file [..] vs model [..]`.
+    pub mismatched: Vec<String>,
+    /// Tensors of the file the model did not use (e.g. prior branches that are off).
+    pub unexpected: Vec<String>,
+    /// Number of values the model loaded.
+    pub loaded_values: usize,
+}
+
+/// A [`ParamSource`] over a [`WeightFile`] that collects missing and mis-shaped names instead of
+/// stopping at the first, so the user sees all of them.
+pub struct CheckpointSource<'a> {
+    file: &'a WeightFile,
+    device: Device,
+    used: BTreeSet<String>,
+    report: LoadReport,
+}
+
+impl<'a> CheckpointSource<'a> {
+    pub fn new(file: &'a WeightFile, device: &Device) -> Self {
+        Self {
+            file,
+            device: device.clone(),
+            used: BTreeSet::new(),
+            report: LoadReport::default(),
+        }
+    }
+
+    /// The report, with the unused file tensors filled in.
+    pub fn finish(mut self) -> LoadReport {
+        self.report.unexpected = self
+            .file
+            .entries()
+            .iter()
+            .filter(|e| !self.used.contains(&e.name))
+            .map(|e| e.name.clone())
+            .collect();
+        self.report
+    }
+}
+
+impl ParamSource for CheckpointSource<'_> {
+    fn get(&mut self, name: &str, shape: &[usize]) -> Result<Tensor> {
+        self.used.insert(name.to_string());
+        match self.file.entry(name) {
+            None => {
+                self.report.missing.push(name.to_string());
+                placeholder(shape, &self.device)
+            }
+            Some(e) if e.shape != shape => {
+                self.report
+                    .mismatched
+                    .push(format!("{name}: file {:?} vs model {:?}", e.shape, shape));
+                placeholder(shape, &self.device)
+            }
+            Some(_) => {
+                self.report.loaded_values += shape.iter().product::<usize>();
+                self.file.load(name, &self.device)
+            }
+        }
+    }
+}
+
+/// Parse a `keys_full`-style manifest (`name<TAB>[d0, d1, …]` per line, extra columns ignored).
+pub fn parse_manifest(text: &str) -> Vec<(String, Vec<usize>)> {
+    text.lines()
+        .filter(|l| !l.trim().is_empty())
+        .filter_map(|l| {
+            let mut cols = l.split('\t');
+            let name = cols.next()?.to_string();
+            let shape = cols
+                .next()?
+                .trim()
+                .trim_start_matches('[')
+                .trim_end_matches(']');
+            let dims = shape
+                .split(',')
+                .filter(|s| !s.trim().is_empty())
+                .map(|s| s.trim().parse().ok())
+                .collect::<Option<Vec<usize>>>()?;
+            Some((name, dims))
+        })
+        .collect()
+}
+
+/// Count of tensors and values per top-level module, for `weights inspect`.
+pub fn summarise_by_module(entries: &[TensorEntry]) -> BTreeMap<String, (usize, usize)> {
+    let mut out: BTreeMap<String, (usize, usize)> = BTreeMap::new();
+    for e in entries {
+        let top = e.name.split('.').next().unwrap_or(&e.name).to_string();
+        let slot = out.entry(top).or_default();
+        slot.0 += 1;
+        slot.1 += e.shape.iter().product::<usize>();
+    }
+    out
+}
