@@ -105,7 +105,7 @@ mod tests {
             })
             .collect();
         // Many identical points and a flat layer (one axis constant) stress the tree's splits.
-        points.extend(std::iter::repeat([1.0, 1.0, 1.0]).take(500));
+        points.extend(std::iter::repeat_n([1.0, 1.0, 1.0], 500));
         points.extend((0..500).map(|i| [i as f64 * 0.01, 3.0, 0.0]));
         let index = NnIndex::new(&points).unwrap();
         let queries: Vec<[f64; 3]> = (0..500)
