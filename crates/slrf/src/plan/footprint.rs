@@ -159,28 +159,39 @@ pub fn heading_free_nadir_footprint(c: &Vec3, k: &Pinhole, ground: f64) -> Optio
     })
 }
 
-/// `depth` footprint: world points of the view's depth map (pose and intrinsics priors),
-/// sampled every `stride` pixels. `Err` says why it could not be computed.
-pub fn depth_footprint(v: &View, s: &FootprintSettings) -> Result<Footprint, String> {
+/// World points of a view's depth map, from its pose and intrinsics priors (intrinsics rescaled
+/// to the depth map's size), sampled every `stride` pixels; invalid depth is skipped.
+pub fn depth_world_points(
+    v: &View,
+    stride: u32,
+    fallback_hfov_deg: f64,
+) -> Result<Vec<Vec3>, String> {
     let path = v.depth_path.as_ref().ok_or("no depth map")?;
     let depth = read_depth(path).map_err(|e| e.to_string())?;
     let c = v.translation_prior.ok_or("no position prior")?;
     let r = v.rotation_prior.ok_or("no rotation prior")?;
-    let (k, _) = intrinsics_or_fallback(v, s.fallback_hfov_deg);
+    let (k, _) = intrinsics_or_fallback(v, fallback_hfov_deg);
     let k = k.resized(depth.width, depth.height);
-    let stride = s.depth_stride.max(1);
-    let mut xs = Vec::new();
-    let mut ys = Vec::new();
-    for row in (0..depth.height).step_by(stride as usize) {
-        for col in (0..depth.width).step_by(stride as usize) {
+    let stride = stride.max(1) as usize;
+    let mut out = Vec::new();
+    for row in (0..depth.height).step_by(stride) {
+        for col in (0..depth.width).step_by(stride) {
             let z = depth.get(col, row) as f64;
             if z > 0.0 {
-                let p = r * k.unproject_pixel(col, row, z) + c;
-                xs.push(p.x);
-                ys.push(p.y);
+                out.push(r * k.unproject_pixel(col, row, z) + c);
             }
         }
     }
+    Ok(out)
+}
+
+/// `depth` footprint: world points of the view's depth map (pose and intrinsics priors),
+/// sampled every `stride` pixels. `Err` says why it could not be computed.
+pub fn depth_footprint(v: &View, s: &FootprintSettings) -> Result<Footprint, String> {
+    let points = depth_world_points(v, s.depth_stride, s.fallback_hfov_deg)?;
+    let xs: Vec<f64> = points.iter().map(|p| p.x).collect();
+    let ys: Vec<f64> = points.iter().map(|p| p.y).collect();
+    let c = v.translation_prior.ok_or("no position prior")?;
     if xs.len() < s.min_depth_points {
         return Err(format!("only {} valid depth samples", xs.len()));
     }

@@ -214,20 +214,8 @@ pub fn ground_height(scene: &Scene, user: Option<f64>) -> GroundHeight {
             .iter()
             .step_by(step)
             .filter_map(|v| {
-                let d = geoff3d_io::depth::read_depth(v.depth_path.as_ref()?).ok()?;
-                let (k, _) = intrinsics_or_fallback(v, 60.0);
-                let k = k.resized(d.width, d.height);
-                let (r, c) = (v.rotation_prior?, v.translation_prior?);
-                let mut z = Vec::new();
-                for row in (0..d.height).step_by(16) {
-                    for col in (0..d.width).step_by(16) {
-                        let depth = d.get(col, row) as f64;
-                        if depth > 0.0 {
-                            z.push((r * k.unproject_pixel(col, row, depth) + c).z);
-                        }
-                    }
-                }
-                median(&z)
+                let points = footprint::depth_world_points(v, 16, 60.0).ok()?;
+                median(&points.iter().map(|p| p.z).collect::<Vec<f64>>())
             })
             .collect();
         if let Some(g) = median(&zs) {
