@@ -21,6 +21,8 @@ struct Cli {
 enum Command {
     /// Read a scene and plan its SLRF chunks (footprints, tree, seams, order).
     Plan(commands::plan::PlanArgs),
+    /// Reconstruct a scene end to end (SLRF): poses, fused cloud, LAZ, COLMAP, report.
+    Reconstruct(commands::reconstruct::ReconstructArgs),
     /// Generate a simulated UAV scene (block or corridor) with exact ground truth.
     Synth(commands::synth::SynthArgs),
     /// Benchmarks that print tables (not tests).
@@ -44,6 +46,7 @@ fn main() {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Plan(args) => commands::plan::run(args),
+        Command::Reconstruct(args) => commands::reconstruct::run(args),
         Command::Synth(args) => commands::synth::run(args),
         Command::Bench(cmd) => commands::bench::run(cmd),
         Command::Eval(args) => commands::eval::run(args),

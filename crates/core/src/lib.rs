@@ -10,6 +10,7 @@
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
 pub mod camera;
+pub mod depth_map;
 pub mod gasim;
 pub mod geodesy;
 pub mod predictor;

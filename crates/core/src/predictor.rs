@@ -64,6 +64,9 @@ pub struct Capabilities {
     pub output_frame: OutputFrame,
     /// Largest number of views per call.
     pub max_views: usize,
+    /// Whether `ChunkView::image` must be filled (networks); a predictor backed by ground
+    /// truth does without, which saves decoding every image twice.
+    pub needs_images: bool,
 }
 
 /// One view of a chunk as the predictor sees it. Priors are already expressed in the chunk's

@@ -62,6 +62,24 @@ pub fn normal(rng: &mut Rng) -> f64 {
     (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
 }
 
+/// At most `max` distinct indices of `0..n` drawn uniformly from `rng`, sorted; all of `0..n`
+/// when `n ≤ max` (no draw is made then).
+pub fn choose_sorted(rng: &mut Rng, n: usize, max: usize) -> Vec<usize> {
+    use rand::Rng as _;
+    if n <= max {
+        return (0..n).collect();
+    }
+    // Partial Fisher–Yates: the first `max` slots end up a uniform sample.
+    let mut idx: Vec<usize> = (0..n).collect();
+    for i in 0..max {
+        let j = rng.gen_range(i..n);
+        idx.swap(i, j);
+    }
+    idx.truncate(max);
+    idx.sort_unstable();
+    idx
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

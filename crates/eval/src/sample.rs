@@ -1,8 +1,7 @@
 //! Seeded sub-sampling without replacement. The kept indices come back in ascending order, so
 //! a sample keeps the input order and the same (seed, stream) always keeps the same points.
 
-use geoff3d_core::rng::{rng_for, Stage};
-use rand::Rng as _;
+use geoff3d_core::rng::{choose_sorted, rng_for, Stage};
 
 /// Stream indices of the evaluation's random choices (under `Stage::EvalSample`), numbered
 /// like the reference protocol's seeds so a report reads the same way.
@@ -23,16 +22,7 @@ pub fn sample_indices(n: usize, max: usize, seed: u64, stream: u64) -> Vec<usize
     if n <= max {
         return (0..n).collect();
     }
-    let mut rng = rng_for(seed, Stage::EvalSample, stream);
-    // Partial Fisher–Yates: the first `max` slots end up a uniform sample.
-    let mut idx: Vec<usize> = (0..n).collect();
-    for i in 0..max {
-        let j = rng.gen_range(i..n);
-        idx.swap(i, j);
-    }
-    idx.truncate(max);
-    idx.sort_unstable();
-    idx
+    choose_sorted(&mut rng_for(seed, Stage::EvalSample, stream), n, max)
 }
 
 /// The points at `sample_indices(points.len(), max, seed, stream)`.

@@ -7,8 +7,12 @@
 // `!(x > 0.0)` is deliberate: unlike `x <= 0.0` it is also true for NaN, which must be refused.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
+pub mod atomic;
 pub mod cameras_json;
 pub mod cams;
+pub mod chunk_artifact;
+pub mod cloud_plot;
+pub mod colmap;
 pub mod depth;
 pub mod error;
 pub mod image_meta;
@@ -19,6 +23,8 @@ pub mod npy;
 pub mod ply;
 pub mod priors_csv;
 pub mod raster;
+pub mod rgb;
+pub mod run_alignment;
 pub mod scene;
 mod scene_load;
 pub mod xmp;

@@ -248,6 +248,7 @@ impl Predictor for NetworkPredictor {
                 depth_prior: true,
                 output_frame: OutputFrame::World,
                 max_views,
+                needs_images: true,
             },
             // Pose priors (translation + rotation together) steer Pi3X, but its output frame
             // is its own (first camera, metric scale): SLRF still aligns it.
@@ -258,6 +259,7 @@ impl Predictor for NetworkPredictor {
                 depth_prior: true,
                 output_frame: OutputFrame::Arbitrary,
                 max_views,
+                needs_images: true,
             },
             Variant::Pi3 => Capabilities {
                 translation_prior: false,
@@ -266,6 +268,7 @@ impl Predictor for NetworkPredictor {
                 depth_prior: false,
                 output_frame: OutputFrame::Arbitrary,
                 max_views,
+                needs_images: true,
             },
         }
     }

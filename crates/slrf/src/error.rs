@@ -8,6 +8,13 @@ pub enum SlrfError {
     AllViewsAtOnePoint(usize),
     #[error("invalid setting: {0}")]
     Setting(String),
+    #[error("output directory {path}: {message}")]
+    Output {
+        path: std::path::PathBuf,
+        message: String,
+    },
+    #[error("run: {0}")]
+    Run(String),
     #[error(transparent)]
     Io(#[from] geoff3d_io::IoError),
 }

@@ -4,8 +4,12 @@
 // `!(x > 0.0)` is deliberate: unlike `x <= 0.0` it is also true for NaN, which must be refused.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
+pub mod align;
 pub mod error;
+pub mod fuse;
+pub mod perturb;
 pub mod plan;
+pub mod run;
 
 pub use error::SlrfError;
 pub use plan::{plan_scene, Plan, PlanSettings};

@@ -425,6 +425,7 @@ impl Predictor for SimulatedPredictor {
             depth_prior: true,
             output_frame: self.profile.output_frame.into(),
             max_views: self.profile.max_views,
+            needs_images: false,
         }
     }
 

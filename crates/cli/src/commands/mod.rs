@@ -3,5 +3,6 @@
 pub mod bench;
 pub mod eval;
 pub mod plan;
+pub mod reconstruct;
 pub mod synth;
 pub mod weights;

@@ -1,0 +1,329 @@
+//! `geoff3d reconstruct`: plan a scene and run SLRF end to end with a predictor (the
+//! simulated one on scenes with ground truth, or a network with weights), writing the outputs
+//! of DESIGN.md into `--out`.
+
+use crate::commands::plan::{
+    load_scene_with_progress, plan_with_progress, report_exclusions_if_unplannable, PlanOptions,
+};
+use crate::progress;
+use anyhow::{bail, Context, Result};
+use clap::{Args, ValueEnum};
+use geoff3d_core::predictor::Predictor;
+use geoff3d_io::Scene;
+use geoff3d_slrf::align::estimate::Estimator;
+use geoff3d_slrf::fuse::VoxelKeep;
+use geoff3d_slrf::perturb::{perturb_priors, PerturbMode, PerturbSettings};
+use geoff3d_slrf::run::report::RunReport;
+use geoff3d_slrf::run::{reconstruct, AlignChoice, OutputMode, Progress, RunRequest, RunSettings};
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+#[derive(Clone, Copy, Debug, ValueEnum)]
+pub enum AlignArg {
+    /// GA-Sim per chunk and globally, GA-Rigid between chunks (gravity preserving).
+    Ga,
+    /// Umeyama Sim(3) everywhere (baseline).
+    Sim3,
+    /// No alignment: the predictor's output as it is.
+    None,
+}
+
+#[derive(Clone, Copy, Debug, ValueEnum)]
+pub enum EdgeAlignArg {
+    GaRigid,
+    Rigid,
+    Sim3,
+    None,
+}
+
+#[derive(Clone, Copy, Debug, ValueEnum)]
+pub enum PerturbArg {
+    /// Noise on the priors as in the paper, yaw about each camera's centre.
+    Paper,
+    /// As the reference implementation (yaw about the world origin).
+    PaperReference,
+}
+
+#[derive(Clone, Copy, Debug, ValueEnum)]
+pub enum KeepArg {
+    MostConfident,
+    WeightedMean,
+}
+
+/// Options of a run (shared with `demo` and the benchmarks).
+#[derive(Args, Clone, Debug)]
+pub struct RunOptions {
+    /// Predictor: `simulated[:anchored|free|PROFILE.toml]` (needs GT cams/ + depth/),
+    /// `geoff3d`, `pi3x` or `pi3` (need --weights).
+    #[arg(long, default_value = "simulated")]
+    pub predictor: String,
+    /// Network weights (.safetensors or .pth).
+    #[arg(long)]
+    pub weights: Option<PathBuf>,
+    /// Network configuration: a preset name or a config.json [default: the variant's preset].
+    #[arg(long)]
+    pub model_config: Option<String>,
+    /// Device of the network: cpu, or cuda (builds with the `cuda` feature).
+    #[arg(long, default_value = "cpu")]
+    pub device: String,
+    /// Alignment estimators.
+    #[arg(long, value_enum, default_value = "ga")]
+    pub align: AlignArg,
+    /// Override the estimator between chunks [default: from --align].
+    #[arg(long, value_enum)]
+    pub edge_align: Option<EdgeAlignArg>,
+    /// Turn the depth-prior propagation between chunks off.
+    #[arg(long)]
+    pub no_propagation: bool,
+    /// Seed of every random choice.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Perturb the priors (benchmarks whose priors are exact).
+    #[arg(long, value_enum)]
+    pub perturb: Option<PerturbArg>,
+    /// Voxel edge of the fusion in metres, or `auto` (2× the median ground sampling distance).
+    #[arg(long, default_value = "0.05")]
+    pub voxel: String,
+    /// What a voxel keeps.
+    #[arg(long, value_enum, default_value = "most-confident")]
+    pub voxel_keep: KeepArg,
+    /// Random cap on the fused cloud (previews).
+    #[arg(long)]
+    pub max_points: Option<usize>,
+    /// Longest side of the working resolution (rounded down to multiples of 14).
+    #[arg(long, default_value_t = 518)]
+    pub max_side: u32,
+}
+
+#[derive(Args, Debug)]
+pub struct ReconstructArgs {
+    /// Scene directory (images/ + cams/ + depth/ + priors.csv + scene.json) or a folder of
+    /// drone JPEGs.
+    pub scene: PathBuf,
+    /// Output directory.
+    #[arg(long)]
+    pub out: PathBuf,
+    #[command(flatten)]
+    pub plan: PlanOptions,
+    #[command(flatten)]
+    pub run: RunOptions,
+    /// Continue an interrupted run from OUT/chunks/.
+    #[arg(long, conflicts_with = "force")]
+    pub resume: bool,
+    /// Replace a previous run in OUT.
+    #[arg(long)]
+    pub force: bool,
+}
+
+impl RunOptions {
+    pub fn settings(&self) -> Result<RunSettings> {
+        let align = match self.align {
+            AlignArg::Ga => AlignChoice::Ga,
+            AlignArg::Sim3 => AlignChoice::Sim3,
+            AlignArg::None => AlignChoice::None,
+        };
+        let mut s = RunSettings::with_align(align, self.seed);
+        if let Some(e) = self.edge_align {
+            s.edge = match e {
+                EdgeAlignArg::GaRigid => Estimator::GaRigid,
+                EdgeAlignArg::Rigid => Estimator::Rigid,
+                EdgeAlignArg::Sim3 => Estimator::Sim3,
+                EdgeAlignArg::None => Estimator::None,
+            };
+        }
+        s.propagation = !self.no_propagation;
+        s.max_side = self.max_side;
+        if self.max_side < 14 {
+            bail!("--max-side must be at least 14 (one patch)");
+        }
+        s.fusion.voxel = match self.voxel.as_str() {
+            "auto" => None,
+            v => {
+                let x: f64 = v
+                    .parse()
+                    .with_context(|| format!("--voxel {v:?}: expected metres or `auto`"))?;
+                if !(x > 0.0 && x.is_finite()) {
+                    bail!("--voxel must be a positive number of metres or `auto`");
+                }
+                Some(x)
+            }
+        };
+        s.fusion.keep = match self.voxel_keep {
+            KeepArg::MostConfident => VoxelKeep::MostConfident,
+            KeepArg::WeightedMean => VoxelKeep::WeightedMean,
+        };
+        s.fusion.max_points = self.max_points;
+        Ok(s)
+    }
+
+    /// Build the predictor named by `--predictor`.
+    pub fn predictor(&self, scene: &Scene) -> Result<Box<dyn Predictor>> {
+        let (name, arg) = match self.predictor.split_once(':') {
+            Some((n, a)) => (n, Some(a)),
+            None => (self.predictor.as_str(), None),
+        };
+        match name {
+            "simulated" => {
+                let profile = geoff3d_synth::profile::Profile::load(arg.unwrap_or("anchored"))?;
+                let p = geoff3d_synth::simulated::SimulatedPredictor::new(scene, profile).with_context(|| {
+                    format!(
+                        "the simulated predictor needs ground truth (cams/ and depth/) for every view of {}; \
+                         for real images use --predictor geoff3d --weights FILE",
+                        scene.root.display()
+                    )
+                })?;
+                Ok(Box::new(p))
+            }
+            "geoff3d" | "pi3x" | "pi3" => {
+                let Some(w) = &self.weights else {
+                    bail!("--predictor {name} needs --weights FILE (.safetensors or .pth); no weights are bundled")
+                };
+                let variant =
+                    geoff3d_model::Variant::from_model_name(name).expect("known variant name");
+                let config = self
+                    .model_config
+                    .as_deref()
+                    .map(geoff3d_model::ModelConfig::from_preset_or_file)
+                    .transpose()?;
+                Ok(geoff3d_model::predictor::load_predictor(
+                    variant,
+                    w,
+                    config,
+                    &self.device,
+                )?)
+            }
+            other => {
+                bail!("unknown predictor {other:?}: use simulated[:PROFILE], geoff3d, pi3x or pi3")
+            }
+        }
+    }
+}
+
+/// Load, optionally perturb, plan and reconstruct; returns the report.
+pub fn reconstruct_scene(
+    scene_path: &Path,
+    out: &Path,
+    plan_opts: &PlanOptions,
+    run: &RunOptions,
+    mode: OutputMode,
+) -> Result<RunReport> {
+    let t0 = Instant::now();
+    let mut scene = load_scene_with_progress(scene_path, plan_opts.origin)?;
+    let t_load = t0.elapsed().as_secs_f64();
+    report_exclusions_if_unplannable(&scene);
+    let settings = run.settings()?;
+    let mut extra = serde_json::Map::new();
+    if let Some(p) = run.perturb {
+        let mode = match p {
+            PerturbArg::Paper => PerturbMode::Paper,
+            PerturbArg::PaperReference => PerturbMode::PaperReference,
+        };
+        let summary = perturb_priors(&mut scene, mode, &PerturbSettings::default(), settings.seed);
+        extra.insert("perturbation".into(), serde_json::to_value(summary)?);
+    }
+    let predictor = run.predictor(&scene)?;
+    let t1 = Instant::now();
+    let plan = plan_with_progress(&scene, &plan_opts.settings())?;
+    let t_plan = t1.elapsed().as_secs_f64();
+    std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
+    extra.insert(
+        "scene".into(),
+        serde_json::json!({ "path": scene_path.display().to_string(), "kind": scene.kind }),
+    );
+    let req = RunRequest {
+        scene: &scene,
+        plan: &plan,
+        predictor: predictor.as_ref(),
+        settings: &settings,
+        out,
+        mode,
+        timings_before: vec![
+            ("load_scene".into(), t_load),
+            ("plan_with_footprints".into(), t_plan),
+        ],
+        report_extra: extra,
+    };
+    let bar = progress::bar(0, "chunks");
+    let on_progress = |p: &Progress| match p {
+        Progress::Stage(s) => bar.set_message(s.to_string()),
+        Progress::Chunk {
+            done,
+            total,
+            views_done,
+            views_total,
+            ..
+        } => {
+            bar.set_length(*views_total as u64);
+            bar.set_position(*views_done as u64);
+            bar.set_message(format!("chunk {done}/{total}"));
+        }
+    };
+    let report = reconstruct(&req, &on_progress)
+        .with_context(|| format!("reconstructing {}", scene_path.display()))?;
+    bar.finish_and_clear();
+    Ok(report)
+}
+
+/// A short human summary of a run.
+pub fn summary(r: &RunReport, out: &Path) -> String {
+    let c = &r.counts;
+    let t = &r.timings_s;
+    let mut s = format!(
+        "predictor {} ({}), pipeline {:?}, seed {}\n\
+         views: {} used, {} excluded; chunks: {} ({} predicted, {} resumed, {} failed)\n\
+         fused {} points (voxel {:.3} m) from {} confident core pixels; {} cameras\n\
+         time: inference {:.1} s (predictor {:.1} s), alignment {:.1} s, fusion {:.1} s, export {:.1} s",
+        r.predictor,
+        if r.predictor.starts_with("simulated") { "a simulation from the scene's ground truth" } else { "network" },
+        r.pipeline,
+        r.seed,
+        c.views_used,
+        c.views_excluded,
+        c.chunks,
+        c.chunks_predicted,
+        c.chunks_resumed,
+        c.chunks_failed,
+        c.points,
+        r.voxel_m,
+        c.fused_input_points,
+        c.cameras_written,
+        t.inference,
+        t.predictor,
+        t.alignment,
+        t.fusion,
+        t.export,
+    );
+    if let Some(b) = r.peak_rss_bytes {
+        s.push_str(&format!(
+            "; peak RSS {:.2} GiB",
+            b as f64 / (1u64 << 30) as f64
+        ));
+    }
+    for f in &r.failed_chunks {
+        s.push_str(&format!(
+            "\nfailed chunk {} ({}): {}",
+            f.id,
+            f.key,
+            f.error.as_deref().unwrap_or("")
+        ));
+    }
+    s.push_str(&format!(
+        "\nwrote {} into {}\n",
+        r.outputs.files.join(", "),
+        out.display()
+    ));
+    s
+}
+
+pub fn run(args: ReconstructArgs) -> Result<()> {
+    let mode = if args.resume {
+        OutputMode::Resume
+    } else if args.force {
+        OutputMode::Force
+    } else {
+        OutputMode::Fresh
+    };
+    let report = reconstruct_scene(&args.scene, &args.out, &args.plan, &args.run, mode)?;
+    print!("{}", summary(&report, &args.out));
+    Ok(())
+}

@@ -1,0 +1,141 @@
+//! Per-pixel maps of a prediction: the confidence mask of SPEC-SLRF §4/§7 and the
+//! unprojection of a z-depth map to 3-D points. Shared by inference (depth cache, correspondences),
+//! fusion and the seam errors of the evaluation, so all of them keep exactly the same pixels.
+
+use crate::predictor::Map2;
+use crate::{Pinhole, Se3, Vec3};
+
+/// Fraction of the least confident valid pixels a view drops (SPEC-SLRF §4).
+pub const CONFIDENCE_DROP: f64 = 0.25;
+
+/// Pixels worth keeping: finite depth > 0 with finite confidence, and confidence at or above
+/// the `drop` quantile (numpy-linear) of the confidence over those valid pixels.
+pub fn confidence_mask(depth: &Map2, confidence: &Map2, drop: f64) -> Vec<bool> {
+    let valid: Vec<bool> = depth
+        .data
+        .iter()
+        .zip(&confidence.data)
+        .map(|(&z, &c)| z.is_finite() && z > 0.0 && c.is_finite())
+        .collect();
+    let values: Vec<f32> = confidence
+        .data
+        .iter()
+        .zip(&valid)
+        .filter(|(_, &ok)| ok)
+        .map(|(&c, _)| c)
+        .collect();
+    let threshold = if drop > 0.0 {
+        crate::stats::quantile_f32(&values, drop)
+    } else {
+        None
+    };
+    match threshold {
+        None => valid,
+        Some(t) => valid
+            .iter()
+            .zip(&confidence.data)
+            .map(|(&ok, &c)| ok && c >= t)
+            .collect(),
+    }
+}
+
+/// Camera-frame direction of each pixel as `(x/z, y/z)`: per-pixel rays when a predictor
+/// gives them, else the pinhole's rays through the pixel centres.
+pub enum PixelRays<'a> {
+    Pinhole(&'a Pinhole),
+    PerPixel(&'a [[f32; 2]]),
+}
+
+impl PixelRays<'_> {
+    fn at(&self, u: u32, v: u32, width: u32) -> (f64, f64) {
+        match self {
+            PixelRays::Pinhole(k) => {
+                let r = k.pixel_ray(u, v);
+                (r.x, r.y)
+            }
+            PixelRays::PerPixel(rays) => {
+                let r = rays[v as usize * width as usize + u as usize];
+                (r[0] as f64, r[1] as f64)
+            }
+        }
+    }
+}
+
+/// World points of the pixels selected by `keep` (all valid pixels when `None`), visiting
+/// every `stride`-th pixel on both axes, row-major. Returns the pixel index with each point.
+pub fn unproject_depth(
+    c2w: &Se3,
+    rays: &PixelRays,
+    depth: &Map2,
+    keep: Option<&[bool]>,
+    stride: u32,
+) -> Vec<(usize, Vec3)> {
+    let stride = stride.max(1);
+    let (w, h) = (depth.width, depth.height);
+    let mut out = Vec::new();
+    for v in (0..h).step_by(stride as usize) {
+        for u in (0..w).step_by(stride as usize) {
+            let i = v as usize * w as usize + u as usize;
+            let z = depth.data[i];
+            let selected = match keep {
+                Some(k) => k[i],
+                None => z.is_finite() && z > 0.0,
+            };
+            if !selected {
+                continue;
+            }
+            let (x, y) = rays.at(u, v, w);
+            let z = z as f64;
+            out.push((i, c2w.apply(&Vec3::new(x * z, y * z, z))));
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn map(data: Vec<f32>, w: u32) -> Map2 {
+        let h = data.len() as u32 / w;
+        Map2 {
+            width: w,
+            height: h,
+            data,
+        }
+    }
+
+    #[test]
+    fn mask_drops_the_least_confident_quarter_of_valid_pixels() {
+        let depth = map(vec![1.0, 1.0, 1.0, 1.0, 0.0, f32::NAN, 1.0, 1.0, 1.0], 3);
+        let conf = map(vec![1.0, 2.0, 3.0, 4.0, 9.0, 9.0, 5.0, 6.0, 7.0], 3);
+        let m = confidence_mask(&depth, &conf, 0.25);
+        // Valid confidences 1..7: the 0.25 quantile is 2.5.
+        assert_eq!(
+            m,
+            vec![false, false, true, true, false, false, true, true, true]
+        );
+        let all = confidence_mask(&depth, &conf, 0.0);
+        assert_eq!(all.iter().filter(|&&k| k).count(), 7);
+    }
+
+    #[test]
+    fn unprojection_inverts_projection() {
+        let k = Pinhole::new(50.0, 50.0, 20.0, 15.0, 40, 30);
+        let c2w = Se3::new(crate::rotation::rot_z(0.3), Vec3::new(1.0, 2.0, 3.0));
+        let depth = Map2 {
+            width: 40,
+            height: 30,
+            data: vec![7.0; 1200],
+        };
+        let pts = unproject_depth(&c2w, &PixelRays::Pinhole(&k), &depth, None, 4);
+        assert_eq!(pts.len(), 10 * 8);
+        for (i, p) in pts {
+            let (u, v) = ((i % 40) as f64 + 0.5, (i / 40) as f64 + 0.5);
+            let pc = c2w.inverse().apply(&p);
+            let (pu, pv) = k.project(&pc).unwrap();
+            assert!((pu - u).abs() < 1e-9 && (pv - v).abs() < 1e-9);
+            assert!((pc.z - 7.0).abs() < 1e-12);
+        }
+    }
+}

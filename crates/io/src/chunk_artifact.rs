@@ -1,0 +1,333 @@
+//! Chunk artifacts (`OUT/chunks/chunk_<id>.safetensors`): what a predictor returned for one
+//! chunk, de-normalised to metres, plus the chunk's metadata. One safetensors file per chunk
+//! (readable from Python with `safetensors.numpy.load_file`), written atomically.
+//!
+//! Tensors, per view `i` in the chunk's input order:
+//! - `depth.i` `[H, W]` f32: z-depth in metres (0 = invalid);
+//! - `confidence.i` `[H, W]` f32: the predictor's confidence (only its per-view order matters);
+//! - `rays.i` `[H, W, 2]` f32, optional: camera-frame `(x/z, y/z)` per pixel, present when the
+//!   predicted point map is not the pinhole unprojection of the depth (networks with
+//!   per-pixel rays);
+//! - `c2w` `[V, 4, 4]` f64 and `intrinsics` `[V, 4]` f64 (`fx fy cx cy` at the working size).
+//!
+//! The `__metadata__` map holds one key, `geoff3d`, with [`ArtifactMeta`] as JSON.
+
+use crate::atomic::write_atomic;
+use crate::error::{IoError, Result};
+use geoff3d_core::depth_map::PixelRays;
+use geoff3d_core::predictor::{Map2, OutputFrame};
+use geoff3d_core::{Pinhole, Se3, Vec3};
+use safetensors::tensor::{Dtype, TensorView};
+use serde::{Deserialize, Serialize};
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+
+/// Version of the artifact layout; readers refuse others.
+pub const ARTIFACT_VERSION: u32 = 1;
+
+/// One view of a chunk as stored.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ArtifactViewMeta {
+    pub name: String,
+    pub scene_index: usize,
+    pub is_core: bool,
+    pub width: u32,
+    pub height: u32,
+}
+
+/// Everything about a chunk that is not a tensor.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ArtifactMeta {
+    pub version: u32,
+    pub chunk_id: usize,
+    pub key: String,
+    pub predictor: String,
+    /// Frame of the predictor's output (after de-normalisation).
+    pub frame: OutputFrame,
+    /// Normalisation of SPEC-SLRF §5 used for the call.
+    pub norm_centre: [f64; 3],
+    pub norm_scale: f64,
+    /// Fingerprint of the run settings that shaped this prediction (checked on resume).
+    pub run_fingerprint: String,
+    pub views: Vec<ArtifactViewMeta>,
+    /// The leaf alignment and anything else the pipeline records per chunk (opaque here).
+    pub extra: serde_json::Value,
+}
+
+/// One view's prediction.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ArtifactView {
+    pub c2w: Se3,
+    pub intrinsics: Pinhole,
+    pub depth: Map2,
+    pub confidence: Map2,
+    pub rays: Option<Vec<[f32; 2]>>,
+}
+
+impl ArtifactView {
+    /// The rays to unproject this view's depth with.
+    pub fn pixel_rays(&self) -> PixelRays<'_> {
+        match &self.rays {
+            Some(r) => PixelRays::PerPixel(r),
+            None => PixelRays::Pinhole(&self.intrinsics),
+        }
+    }
+
+    pub fn centre(&self) -> Vec3 {
+        self.c2w.t
+    }
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct ChunkArtifact {
+    pub meta: ArtifactMeta,
+    pub views: Vec<ArtifactView>,
+}
+
+/// File name of chunk `id`'s artifact.
+pub fn artifact_path(chunks_dir: &Path, id: usize) -> PathBuf {
+    chunks_dir.join(format!("chunk_{id:05}.safetensors"))
+}
+
+fn f32_bytes(xs: &[f32]) -> Vec<u8> {
+    xs.iter().flat_map(|x| x.to_le_bytes()).collect()
+}
+
+fn f64_bytes(xs: &[f64]) -> Vec<u8> {
+    xs.iter().flat_map(|x| x.to_le_bytes()).collect()
+}
+
+impl ChunkArtifact {
+    /// Serialise to bytes (deterministic: tensors sorted by name, one metadata key).
+    pub fn encode(&self) -> std::result::Result<Vec<u8>, String> {
+        if self.meta.views.len() != self.views.len() {
+            return Err(format!(
+                "{} view records for {} predictions",
+                self.meta.views.len(),
+                self.views.len()
+            ));
+        }
+        let mut owned: Vec<(String, Vec<usize>, Dtype, Vec<u8>)> = Vec::new();
+        let mut c2w = Vec::with_capacity(16 * self.views.len());
+        let mut k = Vec::with_capacity(4 * self.views.len());
+        for (i, (m, v)) in self.meta.views.iter().zip(&self.views).enumerate() {
+            let (w, h) = (m.width as usize, m.height as usize);
+            for (what, map) in [("depth", &v.depth), ("confidence", &v.confidence)] {
+                if (map.width as usize, map.height as usize) != (w, h) {
+                    return Err(format!(
+                        "view {}: {what} is {}×{}, expected {w}×{h}",
+                        m.name, map.width, map.height
+                    ));
+                }
+                owned.push((
+                    format!("{what}.{i}"),
+                    vec![h, w],
+                    Dtype::F32,
+                    f32_bytes(&map.data),
+                ));
+            }
+            if let Some(rays) = &v.rays {
+                if rays.len() != w * h {
+                    return Err(format!("view {}: {} rays for {w}×{h}", m.name, rays.len()));
+                }
+                let flat: Vec<f32> = rays.iter().flat_map(|r| [r[0], r[1]]).collect();
+                owned.push((
+                    format!("rays.{i}"),
+                    vec![h, w, 2],
+                    Dtype::F32,
+                    f32_bytes(&flat),
+                ));
+            }
+            for row in v.c2w.to_rows() {
+                c2w.extend(row);
+            }
+            let p = &v.intrinsics;
+            k.extend([p.fx, p.fy, p.cx, p.cy]);
+        }
+        let n = self.views.len();
+        owned.push(("c2w".into(), vec![n, 4, 4], Dtype::F64, f64_bytes(&c2w)));
+        owned.push(("intrinsics".into(), vec![n, 4], Dtype::F64, f64_bytes(&k)));
+        let meta = serde_json::to_string(&self.meta).map_err(|e| e.to_string())?;
+        let views: Vec<(String, TensorView<'_>)> = owned
+            .iter()
+            .map(|(name, shape, dtype, bytes)| {
+                TensorView::new(*dtype, shape.clone(), bytes)
+                    .map(|t| (name.clone(), t))
+                    .map_err(|e| e.to_string())
+            })
+            .collect::<std::result::Result<_, _>>()?;
+        safetensors::serialize(views, Some(HashMap::from([("geoff3d".to_string(), meta)])))
+            .map_err(|e| e.to_string())
+    }
+
+    /// Write atomically (temporary file + rename).
+    pub fn write(&self, path: &Path) -> Result<()> {
+        let bytes = self.encode().map_err(|m| IoError::format(path, m))?;
+        write_atomic(path, &bytes)
+    }
+
+    pub fn decode(bytes: &[u8], path: &Path) -> Result<ChunkArtifact> {
+        let bad = |m: String| IoError::format(path, format!("chunk artifact: {m}"));
+        let st = safetensors::SafeTensors::deserialize(bytes).map_err(|e| bad(e.to_string()))?;
+        let (_, header) =
+            safetensors::SafeTensors::read_metadata(bytes).map_err(|e| bad(e.to_string()))?;
+        let meta_text = header
+            .metadata()
+            .as_ref()
+            .and_then(|m| m.get("geoff3d"))
+            .ok_or_else(|| bad("no geoff3d metadata".into()))?;
+        let meta: ArtifactMeta =
+            serde_json::from_str(meta_text).map_err(|e| bad(format!("metadata: {e}")))?;
+        if meta.version != ARTIFACT_VERSION {
+            return Err(bad(format!(
+                "layout version {} (this build reads {ARTIFACT_VERSION})",
+                meta.version
+            )));
+        }
+        let tensor = |name: &str, dtype: Dtype, shape: &[usize]| -> Result<Vec<u8>> {
+            let t = st
+                .tensor(name)
+                .map_err(|_| bad(format!("tensor {name} is missing")))?;
+            if t.dtype() != dtype || t.shape() != shape {
+                return Err(bad(format!(
+                    "tensor {name} is {:?} {:?}, expected {dtype:?} {shape:?}",
+                    t.dtype(),
+                    t.shape()
+                )));
+            }
+            Ok(t.data().to_vec())
+        };
+        let as_f32 = |b: Vec<u8>| -> Vec<f32> {
+            b.chunks_exact(4)
+                .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+                .collect()
+        };
+        let as_f64 = |b: Vec<u8>| -> Vec<f64> {
+            b.chunks_exact(8)
+                .map(|c| f64::from_le_bytes(c.try_into().expect("8 bytes")))
+                .collect()
+        };
+        let n = meta.views.len();
+        let c2w = as_f64(tensor("c2w", Dtype::F64, &[n, 4, 4])?);
+        let k = as_f64(tensor("intrinsics", Dtype::F64, &[n, 4])?);
+        let mut views = Vec::with_capacity(n);
+        for (i, m) in meta.views.iter().enumerate() {
+            let (w, h) = (m.width as usize, m.height as usize);
+            let map = |what: &str| -> Result<Map2> {
+                Ok(Map2 {
+                    width: m.width,
+                    height: m.height,
+                    data: as_f32(tensor(&format!("{what}.{i}"), Dtype::F32, &[h, w])?),
+                })
+            };
+            let rays_name = format!("rays.{i}");
+            let rays = if st.names().contains(&rays_name.as_str()) {
+                let flat = as_f32(tensor(&rays_name, Dtype::F32, &[h, w, 2])?);
+                Some(flat.chunks_exact(2).map(|r| [r[0], r[1]]).collect())
+            } else {
+                None
+            };
+            let mut rows = [[0.0; 4]; 4];
+            for (r, row) in rows.iter_mut().enumerate() {
+                row.copy_from_slice(&c2w[16 * i + 4 * r..16 * i + 4 * r + 4]);
+            }
+            let kk = &k[4 * i..4 * i + 4];
+            views.push(ArtifactView {
+                c2w: Se3::from_rows(&rows),
+                intrinsics: Pinhole::new(kk[0], kk[1], kk[2], kk[3], m.width, m.height),
+                depth: map("depth")?,
+                confidence: map("confidence")?,
+                rays,
+            });
+        }
+        Ok(ChunkArtifact { meta, views })
+    }
+
+    pub fn read(path: &Path) -> Result<ChunkArtifact> {
+        let bytes = std::fs::read(path).map_err(|e| IoError::io(path, e))?;
+        Self::decode(&bytes, path)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn sample() -> ChunkArtifact {
+        let view = |name: &str, idx: usize, core: bool, rays: bool| {
+            let (w, h) = (4u32, 3u32);
+            let depth = Map2 {
+                width: w,
+                height: h,
+                data: (0..12).map(|x| x as f32 * 0.5).collect(),
+            };
+            let confidence = Map2 {
+                width: w,
+                height: h,
+                data: (0..12).map(|x| 1.0 / (1.0 + x as f32)).collect(),
+            };
+            (
+                ArtifactViewMeta {
+                    name: name.into(),
+                    scene_index: idx,
+                    is_core: core,
+                    width: w,
+                    height: h,
+                },
+                ArtifactView {
+                    c2w: Se3::new(
+                        geoff3d_core::rotation::rot_z(0.7),
+                        Vec3::new(1.0, -2.0, 90.5),
+                    ),
+                    intrinsics: Pinhole::new(3.1, 3.2, 2.0, 1.5, w, h),
+                    depth,
+                    confidence,
+                    rays: rays.then(|| (0..12).map(|x| [x as f32, -(x as f32)]).collect()),
+                },
+            )
+        };
+        let (m0, v0) = view("a.png", 3, true, false);
+        let (m1, v1) = view("b.png", 9, false, true);
+        ChunkArtifact {
+            meta: ArtifactMeta {
+                version: ARTIFACT_VERSION,
+                chunk_id: 7,
+                key: "010".into(),
+                predictor: "simulated:anchored".into(),
+                frame: OutputFrame::World,
+                norm_centre: [1.0, 2.0, 3.0],
+                norm_scale: 12.5,
+                run_fingerprint: "abc".into(),
+                views: vec![m0, m1],
+                extra: serde_json::json!({"leaf": {"s": 1.0}}),
+            },
+            views: vec![v0, v1],
+        }
+    }
+
+    #[test]
+    fn round_trip_is_exact_and_deterministic() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = artifact_path(dir.path(), 7);
+        let a = sample();
+        a.write(&p).unwrap();
+        let b = ChunkArtifact::read(&p).unwrap();
+        assert_eq!(a, b);
+        assert_eq!(a.encode().unwrap(), b.encode().unwrap());
+    }
+
+    #[test]
+    fn truncated_or_foreign_files_are_errors() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("x.safetensors");
+        let bytes = sample().encode().unwrap();
+        std::fs::write(&p, &bytes[..bytes.len() / 2]).unwrap();
+        let e = ChunkArtifact::read(&p).unwrap_err().to_string();
+        assert!(
+            e.contains("x.safetensors") && e.contains("chunk artifact"),
+            "{e}"
+        );
+        std::fs::write(&p, b"not a tensor file").unwrap();
+        assert!(ChunkArtifact::read(&p).is_err());
+    }
+}

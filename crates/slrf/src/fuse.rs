@@ -1,0 +1,244 @@
+//! Streaming voxel fusion (SPEC-SLRF §7): chunks arrive one at a time and their points go
+//! into a sparse voxel grid; memory grows with the voxels occupied (the output), never with the
+//! number of input pixels.
+
+use geoff3d_io::ply::PointCloud;
+use serde::{Deserialize, Serialize};
+use std::collections::HashMap;
+use std::hash::{BuildHasherDefault, Hasher};
+
+/// What a voxel keeps of the points that fall into it.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum VoxelKeep {
+    /// The most confident point (first one on ties), with its colour.
+    #[default]
+    MostConfident,
+    /// The confidence-weighted mean position and colour; confidence = the highest seen.
+    WeightedMean,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct FusionSettings {
+    /// Voxel edge in metres; `None` = automatic (2× the median ground sampling distance).
+    pub voxel: Option<f64>,
+    pub keep: VoxelKeep,
+    /// Random cap on the output (previews); `None` = no cap.
+    pub max_points: Option<usize>,
+}
+
+impl Default for FusionSettings {
+    fn default() -> Self {
+        FusionSettings {
+            voxel: Some(0.05),
+            keep: VoxelKeep::MostConfident,
+            max_points: None,
+        }
+    }
+}
+
+/// A cheap, deterministic hasher for voxel keys (the keys are already well spread).
+#[derive(Default)]
+struct KeyHasher(u64);
+
+impl Hasher for KeyHasher {
+    fn finish(&self) -> u64 {
+        self.0
+    }
+    fn write(&mut self, bytes: &[u8]) {
+        for &b in bytes {
+            self.write_u64(b as u64);
+        }
+    }
+    fn write_u64(&mut self, x: u64) {
+        self.0 = (self.0 ^ x)
+            .wrapping_mul(0x9E37_79B9_7F4A_7C15)
+            .rotate_left(29);
+    }
+}
+
+type KeyMap = HashMap<u64, u32, BuildHasherDefault<KeyHasher>>;
+
+/// One voxel's state.
+#[derive(Clone, Copy, Debug)]
+struct Cell {
+    /// Position (best point, or Σ w·p for the mean).
+    p: [f64; 3],
+    rgb: [f32; 3],
+    w: f64,
+    conf: f32,
+}
+
+/// The sparse grid. Points are given in the scene frame; cells keep insertion order, so the
+/// output order depends only on the input order.
+pub struct VoxelGrid {
+    voxel: f64,
+    keep: VoxelKeep,
+    index: KeyMap,
+    cells: Vec<Cell>,
+    n_in: u64,
+}
+
+/// Pack a voxel coordinate (each axis within ±2²⁰ voxels, ±52 km at 5 cm) into a key.
+fn key(p: &[f64; 3], voxel: f64) -> Option<u64> {
+    let mut k = 0u64;
+    for &c in p {
+        let i = (c / voxel).floor();
+        if !(i.abs() < (1u64 << 20) as f64) {
+            return None;
+        }
+        k = (k << 21) | ((i as i64 + (1 << 20)) as u64 & ((1 << 21) - 1));
+    }
+    Some(k)
+}
+
+impl VoxelGrid {
+    pub fn new(voxel: f64, keep: VoxelKeep) -> Self {
+        VoxelGrid {
+            voxel,
+            keep,
+            index: KeyMap::default(),
+            cells: Vec::new(),
+            n_in: 0,
+        }
+    }
+
+    pub fn voxel(&self) -> f64 {
+        self.voxel
+    }
+
+    /// Points offered so far.
+    pub fn n_input(&self) -> u64 {
+        self.n_in
+    }
+
+    pub fn len(&self) -> usize {
+        self.cells.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.cells.is_empty()
+    }
+
+    /// Add one point; returns false when it is outside the grid's range (not fused).
+    pub fn add(&mut self, p: [f64; 3], rgb: [u8; 3], conf: f32) -> bool {
+        self.n_in += 1;
+        let Some(k) = key(&p, self.voxel) else {
+            return false;
+        };
+        let rgbf = [rgb[0] as f32, rgb[1] as f32, rgb[2] as f32];
+        let w = (conf as f64).max(1e-6);
+        match self.index.get(&k) {
+            None => {
+                self.index.insert(k, self.cells.len() as u32);
+                let p0 = match self.keep {
+                    VoxelKeep::MostConfident => p,
+                    VoxelKeep::WeightedMean => [w * p[0], w * p[1], w * p[2]],
+                };
+                let rgb0 = match self.keep {
+                    VoxelKeep::MostConfident => rgbf,
+                    VoxelKeep::WeightedMean => rgbf.map(|c| c * w as f32),
+                };
+                self.cells.push(Cell {
+                    p: p0,
+                    rgb: rgb0,
+                    w,
+                    conf,
+                });
+            }
+            Some(&i) => {
+                let c = &mut self.cells[i as usize];
+                match self.keep {
+                    VoxelKeep::MostConfident => {
+                        if conf > c.conf {
+                            *c = Cell {
+                                p,
+                                rgb: rgbf,
+                                w,
+                                conf,
+                            };
+                        }
+                    }
+                    VoxelKeep::WeightedMean => {
+                        for k in 0..3 {
+                            c.p[k] += w * p[k];
+                            c.rgb[k] += rgbf[k] * w as f32;
+                        }
+                        c.w += w;
+                        c.conf = c.conf.max(conf);
+                    }
+                }
+            }
+        }
+        true
+    }
+
+    /// The fused cloud, one point per occupied voxel in first-touched order.
+    pub fn into_cloud(self) -> PointCloud {
+        let n = self.cells.len();
+        let mut points = Vec::with_capacity(n);
+        let mut colors = Vec::with_capacity(n);
+        let mut confidence = Vec::with_capacity(n);
+        for c in self.cells {
+            let (p, rgb) = match self.keep {
+                VoxelKeep::MostConfident => (c.p, c.rgb),
+                VoxelKeep::WeightedMean => (c.p.map(|x| x / c.w), c.rgb.map(|x| x / c.w as f32)),
+            };
+            points.push(p);
+            colors.push(rgb.map(|x| x.round().clamp(0.0, 255.0) as u8));
+            confidence.push(c.conf);
+        }
+        PointCloud {
+            points,
+            colors: Some(colors),
+            confidence: Some(confidence),
+            normals: None,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn one_point_per_voxel_keeping_the_most_confident() {
+        let mut g = VoxelGrid::new(0.05, VoxelKeep::MostConfident);
+        g.add([0.01, 0.01, 0.01], [10, 10, 10], 0.5);
+        g.add([0.02, 0.03, 0.04], [20, 20, 20], 0.9);
+        g.add([0.02, 0.03, 0.04], [30, 30, 30], 0.9); // tie: first kept
+        g.add([-0.01, 0.0, 0.0], [40, 40, 40], 0.1); // next voxel (floor)
+        assert_eq!(g.len(), 2);
+        let c = g.into_cloud();
+        assert_eq!(c.points[0], [0.02, 0.03, 0.04]);
+        assert_eq!(c.colors.as_ref().unwrap()[0], [20, 20, 20]);
+        assert_eq!(c.confidence.as_ref().unwrap()[1], 0.1);
+    }
+
+    #[test]
+    fn weighted_mean_and_out_of_range() {
+        let mut g = VoxelGrid::new(1.0, VoxelKeep::WeightedMean);
+        g.add([0.2, 0.2, 0.2], [0, 0, 0], 1.0);
+        g.add([0.8, 0.8, 0.8], [255, 255, 255], 3.0);
+        assert!(!g.add([1e12, 0.0, 0.0], [0, 0, 0], 1.0));
+        assert!(!g.add([f64::NAN, 0.0, 0.0], [0, 0, 0], 1.0));
+        let c = g.into_cloud();
+        assert_eq!(c.len(), 1);
+        assert!((c.points[0][0] - 0.65).abs() < 1e-12);
+        assert_eq!(c.colors.unwrap()[0], [191, 191, 191]);
+    }
+
+    #[test]
+    fn voxels_are_distinct_across_axes() {
+        let mut g = VoxelGrid::new(1.0, VoxelKeep::MostConfident);
+        for p in [
+            [1.0, 0.0, 0.0],
+            [0.0, 1.0, 0.0],
+            [0.0, 0.0, 1.0],
+            [-1.0, 0.0, 0.0],
+        ] {
+            g.add(p, [0, 0, 0], 1.0);
+        }
+        assert_eq!(g.len(), 4);
+    }
+}

@@ -1,0 +1,501 @@
+//! Centre-out inference (SPEC-SLRF §4–§5): chunks in plan order, each with the priors the
+//! predictor accepts (translation, rotation, intrinsics, cached depth), normalised, predicted
+//! (retried once), de-normalised, anchored to the priors, written to `chunks/` atomically and
+//! fed back into the depth cache. A chunk whose artifact is already on disk (resume) is read
+//! instead of predicted, which replays the cache exactly.
+
+use super::depth_cache::DepthCache;
+use super::normalise::Normalisation;
+use super::{Progress, RunSettings};
+use crate::align::estimate::{Estimate, Estimator};
+use crate::align::leaf_align;
+use crate::plan::{Plan, PlanChunk};
+use geoff3d_core::camera::working_size;
+use geoff3d_core::depth_map::confidence_mask;
+use geoff3d_core::predictor::{Capabilities, ChunkInput, ChunkView, Map2, OutputFrame, Predictor};
+use geoff3d_core::stats::median;
+use geoff3d_core::{Pinhole, Vec3};
+use geoff3d_io::chunk_artifact::{
+    ArtifactMeta, ArtifactView, ArtifactViewMeta, ChunkArtifact, ARTIFACT_VERSION,
+};
+use geoff3d_io::rgb::read_rgb_at;
+use geoff3d_io::Scene;
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+use std::time::Instant;
+
+/// Patch size the working resolution is rounded to (the networks' ViT patch).
+pub const PATCH: u32 = 14;
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ChunkStatus {
+    Predicted,
+    Resumed,
+    Failed,
+}
+
+/// Per-chunk record stored in the artifact's `extra` and in the report.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ChunkRecord {
+    pub leaf: Estimate,
+    /// Median ground sampling distance of the chunk's views (m per pixel), when known.
+    pub median_gsd: Option<f64>,
+    pub depth_priors: usize,
+    pub intrinsics_prior: bool,
+    pub predict_seconds: f64,
+    pub attempts: usize,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ChunkOutcome {
+    pub id: usize,
+    pub key: String,
+    pub status: ChunkStatus,
+    pub error: Option<String>,
+    pub record: Option<ChunkRecord>,
+    pub io_seconds: f64,
+}
+
+/// How intrinsics reach the predictor.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum IntrinsicsPolicy {
+    /// Every view's intrinsics are known and given as a ray prior.
+    Known,
+    /// Unknown, one shared camera: recovered from the first chunk and given to the others.
+    Bootstrap,
+    /// Not given (unknown and not shared, or the predictor takes none).
+    NotGiven,
+}
+
+pub fn intrinsics_policy(scene: &Scene, plan: &Plan, caps: &Capabilities) -> IntrinsicsPolicy {
+    if !caps.intrinsics_prior {
+        return IntrinsicsPolicy::NotGiven;
+    }
+    let used: Vec<usize> = plan
+        .views
+        .iter()
+        .filter(|v| v.used)
+        .map(|v| v.scene_index)
+        .collect();
+    if used.iter().all(|&i| scene.views[i].intrinsics.is_some()) {
+        return IntrinsicsPolicy::Known;
+    }
+    let size = |i: usize| (scene.views[i].width, scene.views[i].height);
+    if used.iter().all(|&i| size(i) == size(used[0])) {
+        IntrinsicsPolicy::Bootstrap
+    } else {
+        IntrinsicsPolicy::NotGiven
+    }
+}
+
+/// Working size of a scene view.
+pub fn view_working_size(scene: &Scene, i: usize, max_side: u32) -> (u32, u32) {
+    let v = &scene.views[i];
+    working_size(v.width, v.height, max_side, PATCH)
+}
+
+/// State carried from chunk to chunk.
+pub struct InferState {
+    cache: Option<DepthCache>,
+    policy: IntrinsicsPolicy,
+    bootstrap_k: Option<Pinhole>,
+    pub notes: Vec<String>,
+    pub peak_cache_entries: usize,
+}
+
+pub struct InferContext<'a> {
+    pub scene: &'a Scene,
+    pub plan: &'a Plan,
+    pub predictor: &'a dyn Predictor,
+    pub settings: &'a RunSettings,
+    pub chunks_dir: &'a Path,
+    pub fingerprint: &'a str,
+    pub resume: bool,
+}
+
+impl InferContext<'_> {
+    fn leaf_estimator(&self, frame: OutputFrame) -> Estimator {
+        match (frame, self.settings.leaf) {
+            // Gravity cannot be trusted in an arbitrary frame: only a full Sim(3) places it.
+            (OutputFrame::Arbitrary, Estimator::GaSim | Estimator::None) => Estimator::Sim3,
+            (_, e) => e,
+        }
+    }
+
+    fn build_input(
+        &self,
+        chunk: &PlanChunk,
+        views: &[usize],
+        state: &InferState,
+    ) -> Result<(ChunkInput, usize, bool), String> {
+        let caps = self.predictor.capabilities();
+        let priors: Vec<Vec3> = views
+            .iter()
+            .map(|&i| {
+                self.scene.views[i].translation_prior.ok_or_else(|| {
+                    format!("view {} has no translation prior", self.scene.views[i].name)
+                })
+            })
+            .collect::<Result<_, _>>()?;
+        let norm = Normalisation::from_priors(&priors);
+        let mut n_depth = 0;
+        let mut with_k = false;
+        let mut cviews = Vec::with_capacity(views.len());
+        for (pos, &i) in views.iter().enumerate() {
+            let v = &self.scene.views[i];
+            let (w, h) = view_working_size(self.scene, i, self.settings.max_side);
+            if v.width == 0 || v.height == 0 {
+                return Err(format!("view {}: image size unknown", v.name));
+            }
+            let image = if caps.needs_images {
+                let path = v
+                    .image_path
+                    .as_ref()
+                    .ok_or_else(|| format!("view {}: no image file", v.name))?;
+                Some(read_rgb_at(path, w, h).map_err(|e| e.to_string())?)
+            } else {
+                None
+            };
+            let intrinsics = match state.policy {
+                IntrinsicsPolicy::Known => v.intrinsics.map(|k| k.resized(w, h)),
+                IntrinsicsPolicy::Bootstrap => {
+                    state.bootstrap_k.filter(|k| (k.width, k.height) == (w, h))
+                }
+                IntrinsicsPolicy::NotGiven => None,
+            };
+            with_k |= intrinsics.is_some();
+            let depth_prior =
+                match (&state.cache, caps.depth_prior) {
+                    (Some(cache), true) => cache
+                        .get(i)
+                        .filter(|d| (d.width, d.height) == (w, h))
+                        .map(|d| {
+                            n_depth += 1;
+                            let inv = (1.0 / norm.scale.max(1e-8)) as f32;
+                            Map2 {
+                                width: w,
+                                height: h,
+                                data: d.data.iter().map(|&z| z * inv).collect(),
+                            }
+                        }),
+                    _ => None,
+                };
+            cviews.push(ChunkView {
+                name: v.name.clone(),
+                scene_index: i,
+                width: w,
+                height: h,
+                image,
+                translation_prior: caps.translation_prior.then(|| norm.forward(&priors[pos])),
+                rotation_prior: if caps.rotation_prior {
+                    v.rotation_prior
+                } else {
+                    None
+                },
+                intrinsics,
+                depth_prior,
+                is_core: chunk.core_views.contains(&i),
+            });
+        }
+        Ok((
+            ChunkInput {
+                chunk_id: chunk.id,
+                seed: self.settings.seed,
+                centre: norm.centre,
+                scale: norm.scale,
+                views: cviews,
+            },
+            n_depth,
+            with_k,
+        ))
+    }
+
+    /// Predict and de-normalise one chunk, retrying once.
+    fn predict(
+        &self,
+        input: &ChunkInput,
+    ) -> (Result<(Vec<ArtifactView>, OutputFrame), String>, usize, f64) {
+        let norm = Normalisation {
+            centre: input.centre,
+            scale: input.scale,
+        };
+        let mut last = String::new();
+        let mut seconds = 0.0;
+        for attempt in 1..=2 {
+            let t0 = Instant::now();
+            let out = self.predictor.predict(input);
+            seconds += t0.elapsed().as_secs_f64();
+            match out {
+                Err(e) => last = e.to_string(),
+                Ok(p) if p.views.len() != input.views.len() => {
+                    last = format!(
+                        "{} predictions for {} views",
+                        p.views.len(),
+                        input.views.len()
+                    )
+                }
+                Ok(p) => {
+                    let views: Option<Vec<ArtifactView>> = p
+                        .views
+                        .iter()
+                        .zip(&input.views)
+                        .map(|(vp, cv)| {
+                            norm.denormalise(vp).filter(|a| {
+                                (a.depth.width, a.depth.height) == (cv.width, cv.height)
+                            })
+                        })
+                        .collect();
+                    match views {
+                        Some(v) => return (Ok((v, p.frame)), attempt, seconds),
+                        None => last = "non-finite or mis-sized prediction".into(),
+                    }
+                }
+            }
+        }
+        (Err(last), 2, seconds)
+    }
+}
+
+fn median_gsd(views: &[ArtifactView]) -> Option<f64> {
+    let per_view: Vec<f64> = views
+        .iter()
+        .filter_map(|v| {
+            let d: Vec<f64> = v
+                .depth
+                .data
+                .iter()
+                .filter(|z| **z > 0.0)
+                .map(|&z| z as f64)
+                .collect();
+            Some(median(&d)? / v.intrinsics.fx)
+        })
+        .collect();
+    median(&per_view)
+}
+
+/// What inference did, for the report.
+pub struct InferSummary {
+    pub outcomes: Vec<ChunkOutcome>,
+    pub intrinsics: IntrinsicsPolicy,
+    pub notes: Vec<String>,
+    pub peak_cache_entries: usize,
+}
+
+/// Run (or read back) every chunk in order.
+pub fn run_chunks(ctx: &InferContext, progress: &(dyn Fn(&Progress) + Sync)) -> InferSummary {
+    let plan = ctx.plan;
+    let caps = ctx.predictor.capabilities();
+    let all: Vec<Vec<usize>> = plan.chunks.iter().map(|c| c.all_views()).collect();
+    let mut state = InferState {
+        cache: (ctx.settings.propagation && caps.depth_prior).then(|| DepthCache::new(&all)),
+        policy: intrinsics_policy(ctx.scene, plan, &caps),
+        bootstrap_k: None,
+        notes: Vec::new(),
+        peak_cache_entries: 0,
+    };
+    let total_views: usize = all.iter().map(Vec::len).sum();
+    let mut views_done = 0;
+    let mut outcomes = Vec::with_capacity(plan.chunks.len());
+    for (k, chunk) in plan.chunks.iter().enumerate() {
+        let views = &all[k];
+        let path = geoff3d_io::chunk_artifact::artifact_path(ctx.chunks_dir, chunk.id);
+        let mut io_seconds = 0.0;
+        let mut status = ChunkStatus::Predicted;
+        let mut artifact: Option<ChunkArtifact> = None;
+        let mut error = None;
+        if ctx.resume && path.exists() {
+            let t0 = Instant::now();
+            match ChunkArtifact::read(&path) {
+                Ok(a)
+                    if a.meta.run_fingerprint == ctx.fingerprint
+                        && a.meta
+                            .views
+                            .iter()
+                            .map(|v| v.scene_index)
+                            .eq(views.iter().copied()) =>
+                {
+                    artifact = Some(a);
+                    status = ChunkStatus::Resumed;
+                }
+                Ok(_) => state.notes.push(format!(
+                    "chunk {}: artifact from other settings, predicted again",
+                    chunk.id
+                )),
+                Err(e) => state.notes.push(format!(
+                    "chunk {}: unreadable artifact ({e}), predicted again",
+                    chunk.id
+                )),
+            }
+            io_seconds += t0.elapsed().as_secs_f64();
+        }
+        if artifact.is_none() {
+            match ctx.build_input(chunk, views, &state) {
+                Err(e) => error = Some(e),
+                Ok((input, n_depth, with_k)) => {
+                    let (result, attempts, seconds) = ctx.predict(&input);
+                    match result {
+                        Err(e) => {
+                            error =
+                                Some(format!("prediction failed after {attempts} attempts: {e}"))
+                        }
+                        Ok((pred, frame)) => {
+                            let centres: Vec<Vec3> = pred.iter().map(|v| v.c2w.t).collect();
+                            let priors: Vec<Vec3> = views
+                                .iter()
+                                .map(|&i| {
+                                    ctx.scene.views[i]
+                                        .translation_prior
+                                        .expect("checked when building the input")
+                                })
+                                .collect();
+                            let leaf = leaf_align(
+                                &centres,
+                                &priors,
+                                ctx.leaf_estimator(frame),
+                                ctx.settings.seed,
+                                chunk.id,
+                            );
+                            let record = ChunkRecord {
+                                leaf,
+                                median_gsd: median_gsd(&pred),
+                                depth_priors: n_depth,
+                                intrinsics_prior: with_k,
+                                predict_seconds: seconds,
+                                attempts,
+                            };
+                            let a = ChunkArtifact {
+                                meta: ArtifactMeta {
+                                    version: ARTIFACT_VERSION,
+                                    chunk_id: chunk.id,
+                                    key: chunk.key.clone(),
+                                    predictor: ctx.predictor.name(),
+                                    frame,
+                                    norm_centre: input.centre.into(),
+                                    norm_scale: input.scale,
+                                    run_fingerprint: ctx.fingerprint.to_string(),
+                                    views: input
+                                        .views
+                                        .iter()
+                                        .map(|v| ArtifactViewMeta {
+                                            name: v.name.clone(),
+                                            scene_index: v.scene_index,
+                                            is_core: v.is_core,
+                                            width: v.width,
+                                            height: v.height,
+                                        })
+                                        .collect(),
+                                    extra: serde_json::to_value(&record)
+                                        .expect("record serialises"),
+                                },
+                                views: pred,
+                            };
+                            let t0 = Instant::now();
+                            if let Err(e) = a.write(&path) {
+                                error = Some(format!("cannot write the chunk artifact: {e}"));
+                            } else {
+                                artifact = Some(a);
+                            }
+                            io_seconds += t0.elapsed().as_secs_f64();
+                        }
+                    }
+                }
+            }
+        }
+        let record = artifact
+            .as_ref()
+            .and_then(|a| serde_json::from_value::<ChunkRecord>(a.meta.extra.clone()).ok());
+        if let Some(cache) = state.cache.as_mut() {
+            cache.chunk_done(views);
+        }
+        if let (Some(a), Some(r)) = (&artifact, &record) {
+            update_cache_and_intrinsics(&mut state, a, r, ctx.settings.confidence_drop);
+        }
+        views_done += views.len();
+        let failed = artifact.is_none() || record.is_none();
+        if failed && error.is_none() {
+            error = Some("artifact metadata unreadable".into());
+        }
+        outcomes.push(ChunkOutcome {
+            id: chunk.id,
+            key: chunk.key.clone(),
+            status: if failed { ChunkStatus::Failed } else { status },
+            error,
+            record,
+            io_seconds,
+        });
+        progress(&Progress::Chunk {
+            done: k + 1,
+            total: plan.chunks.len(),
+            views_done,
+            views_total: total_views,
+            failed,
+        });
+    }
+    if let Some(c) = &state.cache {
+        state.peak_cache_entries = c.peak_entries();
+    }
+    InferSummary {
+        outcomes,
+        intrinsics: state.policy,
+        notes: state.notes,
+        peak_cache_entries: state.peak_cache_entries,
+    }
+}
+
+fn update_cache_and_intrinsics(
+    state: &mut InferState,
+    a: &ChunkArtifact,
+    r: &ChunkRecord,
+    drop: f64,
+) {
+    if let Some(cache) = state.cache.as_mut() {
+        let s = r.leaf.transform.s as f32;
+        for (m, v) in a.meta.views.iter().zip(&a.views) {
+            let keep = confidence_mask(&v.depth, &v.confidence, drop);
+            let data = v
+                .depth
+                .data
+                .iter()
+                .zip(&keep)
+                .map(|(&z, &k)| if k { z * s } else { 0.0 })
+                .collect();
+            cache.offer(
+                m.scene_index,
+                Map2 {
+                    width: v.depth.width,
+                    height: v.depth.height,
+                    data,
+                },
+                m.is_core,
+            );
+        }
+    }
+    if state.policy == IntrinsicsPolicy::Bootstrap && state.bootstrap_k.is_none() {
+        // Element-wise mean over the first chunk's views (all share one camera).
+        let ks: Vec<&Pinhole> = a
+            .views
+            .iter()
+            .map(|v| &v.intrinsics)
+            .filter(|k| k.is_valid())
+            .collect();
+        if let Some(first) = ks.first() {
+            let n = ks.len() as f64;
+            let mean = |f: fn(&Pinhole) -> f64| ks.iter().map(|k| f(k)).sum::<f64>() / n;
+            let k = Pinhole::new(
+                mean(|k| k.fx),
+                mean(|k| k.fy),
+                mean(|k| k.cx),
+                mean(|k| k.cy),
+                first.width,
+                first.height,
+            );
+            state.notes.push(format!(
+                "intrinsics unknown: recovered from chunk {} (fx {:.2}, fy {:.2}, cx {:.2}, cy {:.2} at {}×{}) and given to later chunks",
+                a.meta.chunk_id, k.fx, k.fy, k.cx, k.cy, k.width, k.height
+            ));
+            state.bootstrap_k = Some(k);
+        }
+    }
+}

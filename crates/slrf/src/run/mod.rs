@@ -1,0 +1,591 @@
+//! The SLRF run (DESIGN.md data flow): inference over the planned chunks, leaf anchoring,
+//! hierarchical post-alignment, final global alignment, streaming fusion, outputs and report.
+//! Every stage reads what the previous one wrote to `OUT/chunks/`, so a run that resumes from
+//! the artifacts produces byte-identical outputs.
+
+pub mod depth_cache;
+pub mod infer;
+pub mod memory;
+pub mod normalise;
+pub mod outputs;
+pub mod report;
+pub mod store;
+
+use crate::align::correspondences::CorrespondenceSettings;
+use crate::align::estimate::{Estimate, Estimator};
+use crate::align::hierarchy::{chain_merge_steps, tree_merge_steps};
+use crate::align::{global_align, post_align, ChunkViewRef, EdgeRecord};
+use crate::error::SlrfError;
+use crate::fuse::{FusionSettings, VoxelGrid};
+use crate::plan::{Pipeline, Plan};
+use geoff3d_core::depth_map::{confidence_mask, unproject_depth, CONFIDENCE_DROP};
+use geoff3d_core::predictor::Predictor;
+use geoff3d_core::Sim3;
+use geoff3d_io::ply::PointCloud;
+use geoff3d_io::rgb::read_rgb_at;
+use geoff3d_io::run_alignment::{write_run_alignment, ChunkAlignment, RunAlignment};
+use geoff3d_io::Scene;
+use infer::{run_chunks, ChunkOutcome, ChunkStatus, InferContext};
+use rayon::prelude::*;
+use report::{RunReport, Timings};
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+use store::ChunkStore;
+
+/// The `--align` choice: which estimators the leaf, post- and global alignments use.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum AlignChoice {
+    /// GA-Sim per chunk and globally, GA-Rigid between chunks (the paper's SLRF).
+    #[default]
+    Ga,
+    /// Umeyama Sim(3) everywhere (the baseline).
+    Sim3,
+    /// No alignment at all: the predictor's output as it is.
+    None,
+}
+
+impl AlignChoice {
+    pub fn estimators(self) -> (Estimator, Estimator, Estimator) {
+        match self {
+            AlignChoice::Ga => (Estimator::GaSim, Estimator::GaRigid, Estimator::GaSim),
+            AlignChoice::Sim3 => (Estimator::Sim3, Estimator::Sim3, Estimator::Sim3),
+            AlignChoice::None => (Estimator::None, Estimator::None, Estimator::None),
+        }
+    }
+}
+
+/// Settings of a run (recorded in the report; the ones that shape predictions are part of the
+/// fingerprint that `--resume` checks).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RunSettings {
+    pub seed: u64,
+    pub leaf: Estimator,
+    pub edge: Estimator,
+    pub global: Estimator,
+    /// Depth-prior propagation through the cache.
+    pub propagation: bool,
+    pub confidence_drop: f64,
+    /// Longest side of the working resolution.
+    pub max_side: u32,
+    pub correspondences: CorrespondenceSettings,
+    pub fusion: FusionSettings,
+    /// Points written to COLMAP's points3D.txt (a seeded subsample of the fused cloud).
+    pub colmap_max_points: usize,
+}
+
+impl Default for RunSettings {
+    fn default() -> Self {
+        Self::with_align(AlignChoice::Ga, 0)
+    }
+}
+
+impl RunSettings {
+    pub fn with_align(align: AlignChoice, seed: u64) -> Self {
+        let (leaf, edge, global) = align.estimators();
+        RunSettings {
+            seed,
+            leaf,
+            edge,
+            global,
+            propagation: true,
+            confidence_drop: CONFIDENCE_DROP,
+            max_side: 518,
+            correspondences: CorrespondenceSettings::default(),
+            fusion: FusionSettings::default(),
+            colmap_max_points: 100_000,
+        }
+    }
+}
+
+/// Progress events for a bar.
+#[derive(Clone, Debug)]
+pub enum Progress {
+    Stage(&'static str),
+    Chunk {
+        done: usize,
+        total: usize,
+        views_done: usize,
+        views_total: usize,
+        failed: bool,
+    },
+}
+
+/// How to treat an output directory that already holds a run.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum OutputMode {
+    /// Refuse a directory that holds another run.
+    Fresh,
+    /// Continue from the artifacts of the same run.
+    Resume,
+    /// Delete what a previous run left and start again.
+    Force,
+}
+
+const MANIFEST: &str = "manifest.json";
+
+#[derive(Serialize, Deserialize)]
+struct Manifest {
+    generator: String,
+    fingerprint: String,
+    predictor: String,
+    chunks: usize,
+}
+
+/// FNV-1a 64 of the JSON of everything that shapes the chunk predictions.
+pub fn fingerprint(plan: &Plan, predictor: &str, s: &RunSettings) -> String {
+    let key = serde_json::json!({
+        "plan": plan,
+        "predictor": predictor,
+        "seed": s.seed,
+        "leaf": s.leaf,
+        "propagation": s.propagation,
+        "confidence_drop": s.confidence_drop,
+        "max_side": s.max_side,
+        "artifact_version": geoff3d_io::chunk_artifact::ARTIFACT_VERSION,
+    });
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for b in key.to_string().bytes() {
+        h ^= b as u64;
+        h = h.wrapping_mul(0x0100_0000_01b3);
+    }
+    format!("{h:016x}")
+}
+
+/// Files of a run in an output directory (removed by `--force`).
+const RUN_FILES: [&str; 7] = [
+    "points.ply",
+    "points.laz",
+    "cameras.json",
+    "plan.json",
+    "report.json",
+    "sparse",
+    "chunks",
+];
+
+/// Check (and with `Force`, clear) the output directory; returns whether to resume.
+pub fn prepare_output(
+    out: &Path,
+    mode: OutputMode,
+    fp: &str,
+    predictor: &str,
+    n_chunks: usize,
+) -> Result<bool, SlrfError> {
+    let chunks = out.join("chunks");
+    let manifest_path = chunks.join(MANIFEST);
+    let has_run = RUN_FILES.iter().any(|f| out.join(f).exists());
+    let err = |m: String| SlrfError::Output {
+        path: out.to_path_buf(),
+        message: m,
+    };
+    match mode {
+        OutputMode::Force => {
+            for f in RUN_FILES {
+                let p = out.join(f);
+                let r = if p.is_dir() {
+                    std::fs::remove_dir_all(&p)
+                } else if p.exists() {
+                    std::fs::remove_file(&p)
+                } else {
+                    Ok(())
+                };
+                r.map_err(|e| err(format!("cannot remove {}: {e}", p.display())))?;
+            }
+        }
+        OutputMode::Fresh if has_run => {
+            return Err(err(
+                "holds another run; pass --resume to continue it or --force to replace it".into(),
+            ));
+        }
+        OutputMode::Resume if manifest_path.exists() => {
+            let text = std::fs::read_to_string(&manifest_path)
+                .map_err(|e| err(format!("cannot read {}: {e}", manifest_path.display())))?;
+            let m: Manifest = serde_json::from_str(&text)
+                .map_err(|e| err(format!("{}: {e}", manifest_path.display())))?;
+            if m.fingerprint != fp {
+                return Err(err(format!(
+                    "holds a run with other inputs or settings (fingerprint {} here, {} now); use --force to replace it",
+                    m.fingerprint, fp
+                )));
+            }
+        }
+        _ => {}
+    }
+    std::fs::create_dir_all(&chunks)
+        .map_err(|e| err(format!("cannot create {}: {e}", chunks.display())))?;
+    geoff3d_io::atomic::remove_leftovers(&chunks)?;
+    let m = Manifest {
+        generator: generator(),
+        fingerprint: fp.into(),
+        predictor: predictor.into(),
+        chunks: n_chunks,
+    };
+    geoff3d_io::atomic::write_atomic(
+        &manifest_path,
+        serde_json::to_string_pretty(&m)
+            .expect("manifest")
+            .as_bytes(),
+    )?;
+    Ok(mode == OutputMode::Resume)
+}
+
+pub fn generator() -> String {
+    format!("geoff3d {}", env!("CARGO_PKG_VERSION"))
+}
+
+/// Everything a run needs.
+pub struct RunRequest<'a> {
+    pub scene: &'a Scene,
+    pub plan: &'a Plan,
+    pub predictor: &'a dyn Predictor,
+    pub settings: &'a RunSettings,
+    pub out: &'a Path,
+    pub mode: OutputMode,
+    /// Seconds spent before the run (scene loading, planning incl. footprints).
+    pub timings_before: Vec<(String, f64)>,
+    /// Extra sections for the report (perturbation, CLI settings).
+    pub report_extra: serde_json::Map<String, serde_json::Value>,
+}
+
+/// Transforms of every chunk after alignment.
+struct Aligned {
+    leaf: Vec<Sim3>,
+    pre_global: Vec<Sim3>,
+    final_: Vec<Sim3>,
+    edges: Vec<EdgeRecord>,
+    global: Estimate,
+}
+
+fn align_chunks(
+    req: &RunRequest,
+    outcomes: &[ChunkOutcome],
+    store: &ChunkStore,
+) -> Result<Aligned, SlrfError> {
+    let plan = req.plan;
+    let s = req.settings;
+    let usable: Vec<bool> = outcomes
+        .iter()
+        .map(|o| o.status != ChunkStatus::Failed)
+        .collect();
+    let leaf: Vec<Sim3> = outcomes
+        .iter()
+        .map(|o| {
+            o.record
+                .as_ref()
+                .filter(|r| r.leaf.valid)
+                .map_or(Sim3::identity(), |r| r.leaf.transform)
+        })
+        .collect();
+    let chunk_views: Vec<Vec<ChunkViewRef>> = plan
+        .chunks
+        .iter()
+        .map(|c| {
+            c.all_views()
+                .into_iter()
+                .map(|i| ChunkViewRef {
+                    scene_index: i,
+                    is_core: c.core_views.contains(&i),
+                })
+                .collect()
+        })
+        .collect();
+    let steps = match plan.pipeline {
+        Pipeline::Hierarchical => tree_merge_steps(
+            &plan
+                .chunks
+                .iter()
+                .map(|c| c.key.clone())
+                .collect::<Vec<_>>(),
+        ),
+        Pipeline::Temporal => chain_merge_steps(plan.chunks.len()),
+    };
+    let mut pre_global = leaf.clone();
+    let edges = post_align(
+        &steps,
+        &chunk_views,
+        &usable,
+        store,
+        &mut pre_global,
+        s.edge,
+        &s.correspondences,
+        s.seed,
+    )
+    .map_err(SlrfError::Run)?;
+    // Global: each view's camera from its core chunk, onto its prior.
+    let (mut src, mut dst) = (Vec::new(), Vec::new());
+    for (k, c) in plan.chunks.iter().enumerate() {
+        if !usable[k] {
+            continue;
+        }
+        let views = store.views(k).map_err(SlrfError::Run)?;
+        for (pos, i) in c.all_views().into_iter().enumerate() {
+            if c.core_views.contains(&i) {
+                if let Some(prior) = req.scene.views[i].translation_prior {
+                    src.push(pre_global[k].apply(&views[pos].c2w.t));
+                    dst.push(prior);
+                }
+            }
+        }
+    }
+    let global = global_align(&src, &dst, s.global, s.seed);
+    let g = if global.valid {
+        global.transform
+    } else {
+        Sim3::identity()
+    };
+    let final_ = pre_global.iter().map(|t| g.compose(t)).collect();
+    Ok(Aligned {
+        leaf,
+        pre_global,
+        final_,
+        edges,
+        global,
+    })
+}
+
+/// Voxel edge: the setting, or 2× the median GSD of the chunks.
+fn voxel_size(s: &FusionSettings, outcomes: &[ChunkOutcome], notes: &mut Vec<String>) -> f64 {
+    if let Some(v) = s.voxel {
+        return v;
+    }
+    let gsd: Vec<f64> = outcomes
+        .iter()
+        .filter_map(|o| o.record.as_ref()?.median_gsd)
+        .collect();
+    match geoff3d_core::stats::median(&gsd) {
+        Some(g) if g > 0.0 => {
+            notes.push(format!(
+                "voxel auto: 2 × median GSD {:.4} m = {:.4} m",
+                g,
+                2.0 * g
+            ));
+            2.0 * g
+        }
+        _ => {
+            notes.push("voxel auto: no GSD known, used 0.05 m".into());
+            0.05
+        }
+    }
+}
+
+/// Stream the confident core-view points of every chunk into the voxel grid.
+fn fuse_chunks(
+    req: &RunRequest,
+    outcomes: &[ChunkOutcome],
+    store: &ChunkStore,
+    transforms: &[Sim3],
+    notes: &mut Vec<String>,
+) -> Result<(PointCloud, u64, f64), SlrfError> {
+    let s = req.settings;
+    let voxel = voxel_size(&s.fusion, outcomes, notes);
+    let mut grid = VoxelGrid::new(voxel, s.fusion.keep);
+    let mut missing_images = 0usize;
+    for (k, c) in req.plan.chunks.iter().enumerate() {
+        if outcomes[k].status == ChunkStatus::Failed {
+            continue;
+        }
+        let views = store.views(k).map_err(SlrfError::Run)?;
+        let core: Vec<(usize, usize)> = c
+            .all_views()
+            .into_iter()
+            .enumerate()
+            .filter(|(_, i)| c.core_views.contains(i))
+            .collect();
+        let per_view: Vec<(Vec<([f64; 3], [u8; 3], f32)>, bool)> = core
+            .par_iter()
+            .map(|&(pos, i)| {
+                let v = &views[pos];
+                let keep = confidence_mask(&v.depth, &v.confidence, s.confidence_drop);
+                let rgb = req.scene.views[i]
+                    .image_path
+                    .as_ref()
+                    .and_then(|p| read_rgb_at(p, v.depth.width, v.depth.height).ok());
+                let t = &transforms[k];
+                let pts = unproject_depth(&v.c2w, &v.pixel_rays(), &v.depth, Some(&keep), 1)
+                    .into_iter()
+                    .map(|(pix, p)| {
+                        let q = t.apply(&p);
+                        let colour = rgb.as_ref().map_or([160, 160, 160], |im| {
+                            let o = 3 * pix;
+                            [im.data[o], im.data[o + 1], im.data[o + 2]]
+                        });
+                        ([q.x, q.y, q.z], colour, v.confidence.data[pix])
+                    })
+                    .collect();
+                (pts, rgb.is_none())
+            })
+            .collect();
+        for (pts, no_image) in per_view {
+            missing_images += no_image as usize;
+            for (p, c, conf) in pts {
+                grid.add(p, c, conf);
+            }
+        }
+    }
+    if missing_images > 0 {
+        notes.push(format!(
+            "{missing_images} core views had no readable image: their points are grey"
+        ));
+    }
+    let n_in = grid.n_input();
+    let mut cloud = grid.into_cloud();
+    if let Some(max) = s.fusion.max_points {
+        if cloud.len() > max {
+            let mut rng = geoff3d_core::rng::rng_for(s.seed, geoff3d_core::rng::Stage::Fusion, 0);
+            let keep = geoff3d_core::rng::choose_sorted(&mut rng, cloud.len(), max);
+            notes.push(format!(
+                "--max-points: kept {max} of {} fused points",
+                cloud.len()
+            ));
+            cloud = outputs::subset(&cloud, &keep);
+        }
+    }
+    Ok((cloud, n_in, voxel))
+}
+
+/// Run SLRF end to end and write every output into `req.out`.
+pub fn reconstruct(
+    req: &RunRequest,
+    progress: &(dyn Fn(&Progress) + Sync),
+) -> Result<RunReport, SlrfError> {
+    let t_all = Instant::now();
+    let caps = req.predictor.capabilities();
+    if caps.max_views < req.plan.max_views {
+        return Err(SlrfError::Setting(format!(
+            "the plan has up to {} views per chunk, the predictor {} takes at most {}",
+            req.plan.max_views,
+            req.predictor.name(),
+            caps.max_views
+        )));
+    }
+    if req.plan.chunks.iter().enumerate().any(|(k, c)| c.id != k) {
+        return Err(SlrfError::Setting(
+            "plan chunks are not numbered in processing order".into(),
+        ));
+    }
+    let fp = fingerprint(req.plan, &req.predictor.name(), req.settings);
+    let resume = prepare_output(
+        req.out,
+        req.mode,
+        &fp,
+        &req.predictor.name(),
+        req.plan.chunks.len(),
+    )?;
+    let chunks_dir: PathBuf = req.out.join("chunks");
+    let mut timings = Timings::default();
+    timings.before = req.timings_before.clone();
+
+    progress(&Progress::Stage("inference"));
+    let t0 = Instant::now();
+    let ctx = InferContext {
+        scene: req.scene,
+        plan: req.plan,
+        predictor: req.predictor,
+        settings: req.settings,
+        chunks_dir: &chunks_dir,
+        fingerprint: &fp,
+        resume,
+    };
+    let inferred = run_chunks(&ctx, progress);
+    timings.inference = t0.elapsed().as_secs_f64();
+    timings.predictor = inferred
+        .outcomes
+        .iter()
+        .filter(|o| o.status == ChunkStatus::Predicted)
+        .filter_map(|o| Some(o.record.as_ref()?.predict_seconds))
+        .sum();
+    timings.chunk_io = inferred.outcomes.iter().map(|o| o.io_seconds).sum();
+    let mut notes = inferred.notes.clone();
+    if inferred
+        .outcomes
+        .iter()
+        .all(|o| o.status == ChunkStatus::Failed)
+    {
+        return Err(SlrfError::Run(format!(
+            "every chunk failed; first error: {}",
+            inferred
+                .outcomes
+                .first()
+                .and_then(|o| o.error.clone())
+                .unwrap_or_default()
+        )));
+    }
+
+    progress(&Progress::Stage("alignment"));
+    let store = ChunkStore::new(chunks_dir.clone(), 6);
+    let t0 = Instant::now();
+    let aligned = align_chunks(req, &inferred.outcomes, &store)?;
+    timings.alignment = t0.elapsed().as_secs_f64();
+    let adjacency: Vec<[usize; 2]> = req
+        .plan
+        .chunks
+        .iter()
+        .flat_map(|c| {
+            c.neighbors
+                .iter()
+                .filter(move |&&n| n > c.id)
+                .map(move |&n| [c.id, n])
+        })
+        .collect();
+    write_run_alignment(
+        &chunks_dir,
+        &RunAlignment {
+            chunks: req
+                .plan
+                .chunks
+                .iter()
+                .enumerate()
+                .map(|(k, c)| ChunkAlignment {
+                    id: c.id,
+                    key: c.key.clone(),
+                    usable: inferred.outcomes[k].status != ChunkStatus::Failed,
+                    leaf: aligned.leaf[k],
+                    pre_global: aligned.pre_global[k],
+                    final_transform: aligned.final_[k],
+                })
+                .collect(),
+            adjacency,
+            global: if aligned.global.valid {
+                aligned.global.transform
+            } else {
+                Sim3::identity()
+            },
+        },
+    )?;
+
+    progress(&Progress::Stage("fusion"));
+    let t0 = Instant::now();
+    let (cloud, n_fused_in, voxel) =
+        fuse_chunks(req, &inferred.outcomes, &store, &aligned.final_, &mut notes)?;
+    timings.fusion = t0.elapsed().as_secs_f64();
+
+    progress(&Progress::Stage("export"));
+    let t0 = Instant::now();
+    let written = outputs::write_outputs(
+        req,
+        &inferred.outcomes,
+        &store,
+        &aligned.final_,
+        &cloud,
+        &mut notes,
+    )?;
+    timings.export = t0.elapsed().as_secs_f64();
+    timings.run_total = t_all.elapsed().as_secs_f64();
+
+    let report = report::build(report::ReportParts {
+        req,
+        fingerprint: &fp,
+        inferred: &inferred,
+        edges: &aligned.edges,
+        global: &aligned.global,
+        cloud_points: cloud.len(),
+        fused_input_points: n_fused_in,
+        voxel,
+        written,
+        timings,
+        notes,
+    });
+    report::write(&req.out.join("report.json"), &report)?;
+    Ok(report)
+}

@@ -1,0 +1,181 @@
+//! The output files of a run (DESIGN.md): `points.ply`, `points.laz` (UTM, georeferenced
+//! scenes only), `cameras.json`, the COLMAP text model `sparse/0/`, `plan.json`.
+
+use super::infer::{ChunkOutcome, ChunkStatus};
+use super::store::ChunkStore;
+use super::RunRequest;
+use crate::error::SlrfError;
+use geoff3d_core::rng::{choose_sorted, rng_for, Stage};
+use geoff3d_core::{Pinhole, Se3, Sim3};
+use geoff3d_io::cameras_json::{write_cameras_json, CameraRecord, CamerasJson};
+use geoff3d_io::colmap::{write_colmap_text, ColmapCamera, ColmapImage, ColmapModel, ColmapPoint};
+use geoff3d_io::ply::{write_ply, CoordPrecision, PointCloud};
+use serde::{Deserialize, Serialize};
+
+/// What was written.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Written {
+    pub files: Vec<String>,
+    pub cameras: usize,
+    /// EPSG code of `points.laz`, when written.
+    pub laz_epsg: Option<u32>,
+    pub colmap_points: usize,
+}
+
+/// The points at `keep` (sorted indices) with their attributes.
+pub fn subset(cloud: &PointCloud, keep: &[usize]) -> PointCloud {
+    PointCloud {
+        points: keep.iter().map(|&i| cloud.points[i]).collect(),
+        colors: cloud
+            .colors
+            .as_ref()
+            .map(|c| keep.iter().map(|&i| c[i]).collect()),
+        confidence: cloud
+            .confidence
+            .as_ref()
+            .map(|c| keep.iter().map(|&i| c[i]).collect()),
+        normals: cloud
+            .normals
+            .as_ref()
+            .map(|c| keep.iter().map(|&i| c[i]).collect()),
+    }
+}
+
+/// One camera per used view, from the chunk where it is core, in scene order.
+pub fn final_cameras(
+    req: &RunRequest,
+    outcomes: &[ChunkOutcome],
+    store: &ChunkStore,
+    transforms: &[Sim3],
+) -> Result<Vec<(String, Se3, Pinhole, usize)>, SlrfError> {
+    let mut by_view: Vec<Option<(Se3, Pinhole, usize)>> = vec![None; req.scene.views.len()];
+    for (k, c) in req.plan.chunks.iter().enumerate() {
+        if outcomes[k].status == ChunkStatus::Failed {
+            continue;
+        }
+        let views = store.views(k).map_err(SlrfError::Run)?;
+        for (pos, i) in c.all_views().into_iter().enumerate() {
+            if c.core_views.contains(&i) {
+                let v = &views[pos];
+                by_view[i] = Some((transforms[k].apply_pose(&v.c2w), v.intrinsics, c.id));
+            }
+        }
+    }
+    Ok(by_view
+        .into_iter()
+        .enumerate()
+        .filter_map(|(i, x)| x.map(|(p, k, c)| (req.scene.views[i].name.clone(), p, k, c)))
+        .collect())
+}
+
+fn colmap_model(
+    cams: &[(String, Se3, Pinhole, usize)],
+    cloud: &PointCloud,
+    req: &RunRequest,
+) -> ColmapModel {
+    let mut cameras: Vec<ColmapCamera> = Vec::new();
+    let mut images = Vec::with_capacity(cams.len());
+    for (n, (name, c2w, k, _)) in cams.iter().enumerate() {
+        let same = |c: &ColmapCamera| {
+            (c.width, c.height, c.fx, c.fy, c.cx, c.cy)
+                == (k.width, k.height, k.fx, k.fy, k.cx, k.cy)
+        };
+        let camera_id = match cameras.iter().find(|c| same(c)) {
+            Some(c) => c.id,
+            None => {
+                let id = cameras.len() as u32 + 1;
+                cameras.push(ColmapCamera {
+                    id,
+                    width: k.width,
+                    height: k.height,
+                    fx: k.fx,
+                    fy: k.fy,
+                    cx: k.cx,
+                    cy: k.cy,
+                });
+                id
+            }
+        };
+        images.push(ColmapImage {
+            id: n as u32 + 1,
+            camera_id,
+            name: name.clone(),
+            c2w: *c2w,
+        });
+    }
+    let mut rng = rng_for(req.settings.seed, Stage::Fusion, 1);
+    let keep = choose_sorted(&mut rng, cloud.len(), req.settings.colmap_max_points);
+    let colors = cloud.colors.as_ref();
+    let points = keep
+        .iter()
+        .map(|&i| ColmapPoint {
+            xyz: cloud.points[i],
+            rgb: colors.map_or([128, 128, 128], |c| c[i]),
+            error: 0.0,
+        })
+        .collect();
+    ColmapModel {
+        cameras,
+        images,
+        points,
+    }
+}
+
+pub fn write_outputs(
+    req: &RunRequest,
+    outcomes: &[ChunkOutcome],
+    store: &ChunkStore,
+    transforms: &[Sim3],
+    cloud: &PointCloud,
+    notes: &mut Vec<String>,
+) -> Result<Written, SlrfError> {
+    let out = req.out;
+    let mut files = Vec::new();
+    write_ply(&out.join("points.ply"), cloud, CoordPrecision::Float)?;
+    files.push("points.ply".to_string());
+    let mut laz_epsg = None;
+    match req.scene.frame.origin() {
+        Some(origin) if !cloud.is_empty() => {
+            let zone = geoff3d_io::las::write_las_utm(&out.join("points.laz"), cloud, origin)?;
+            laz_epsg = Some(zone.epsg());
+            files.push("points.laz".into());
+        }
+        Some(_) => notes.push("points.laz not written: the fused cloud is empty".into()),
+        None => notes
+            .push("points.laz not written: the scene frame is local (no geodetic origin)".into()),
+    }
+    let cams = final_cameras(req, outcomes, store, transforms)?;
+    let records = cams
+        .iter()
+        .map(|(n, p, k, c)| CameraRecord::new(n.clone(), p, k, Some(*c)))
+        .collect();
+    write_cameras_json(
+        &out.join("cameras.json"),
+        &CamerasJson {
+            frame: req.scene.frame,
+            cameras: records,
+        },
+    )?;
+    files.push("cameras.json".into());
+    let model = colmap_model(&cams, cloud, req);
+    let mut colmap_points = 0;
+    // COLMAP cannot represent some names (whitespace): say so instead of losing the run.
+    match model.problem() {
+        Some(p) => notes.push(format!("sparse/0 not written: {p}")),
+        None => {
+            write_colmap_text(&out.join("sparse").join("0"), &model)?;
+            colmap_points = model.points.len();
+            files.push("sparse/0".into());
+        }
+    }
+    let plan_path = out.join("plan.json");
+    let text = serde_json::to_string_pretty(req.plan).expect("plan serialises") + "\n";
+    geoff3d_io::atomic::write_atomic(&plan_path, text.as_bytes())?;
+    files.push("plan.json".into());
+    Ok(Written {
+        files,
+        cameras: cams.len(),
+        laz_epsg,
+        colmap_points,
+    })
+}

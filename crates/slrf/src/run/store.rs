@@ -1,0 +1,57 @@
+//! The chunk store: artifacts on disk in `OUT/chunks/`, read back with a small cache so the
+//! alignment and fusion passes do not decode a chunk once per view.
+
+use crate::align::ViewSource;
+use geoff3d_io::chunk_artifact::{artifact_path, ArtifactView, ChunkArtifact};
+use std::collections::VecDeque;
+use std::path::PathBuf;
+use std::sync::{Arc, Mutex};
+
+pub struct ChunkStore {
+    dir: PathBuf,
+    capacity: usize,
+    cache: Mutex<VecDeque<(usize, Arc<Vec<Arc<ArtifactView>>>)>>,
+}
+
+impl ChunkStore {
+    pub fn new(dir: PathBuf, capacity: usize) -> Self {
+        ChunkStore {
+            dir,
+            capacity: capacity.max(1),
+            cache: Mutex::new(VecDeque::new()),
+        }
+    }
+
+    pub fn path(&self, id: usize) -> PathBuf {
+        artifact_path(&self.dir, id)
+    }
+
+    /// The views of chunk `id`'s artifact.
+    pub fn views(&self, id: usize) -> Result<Arc<Vec<Arc<ArtifactView>>>, String> {
+        {
+            let cache = self.cache.lock().expect("chunk cache lock");
+            if let Some((_, v)) = cache.iter().find(|(c, _)| *c == id) {
+                return Ok(v.clone());
+            }
+        }
+        let art = ChunkArtifact::read(&self.path(id)).map_err(|e| e.to_string())?;
+        let views: Arc<Vec<Arc<ArtifactView>>> =
+            Arc::new(art.views.into_iter().map(Arc::new).collect());
+        let mut cache = self.cache.lock().expect("chunk cache lock");
+        cache.push_back((id, views.clone()));
+        while cache.len() > self.capacity {
+            cache.pop_front();
+        }
+        Ok(views)
+    }
+}
+
+impl ViewSource for ChunkStore {
+    fn view(&self, chunk: usize, pos: usize) -> Result<Arc<ArtifactView>, String> {
+        let views = self.views(chunk)?;
+        views
+            .get(pos)
+            .cloned()
+            .ok_or_else(|| format!("chunk {chunk} has no view {pos}"))
+    }
+}
