@@ -19,6 +19,8 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
+    /// Run the whole product on a built-in simulated survey (and plan the real example images).
+    Demo(commands::demo::DemoArgs),
     /// Read a scene and plan its SLRF chunks (footprints, tree, seams, order).
     Plan(commands::plan::PlanArgs),
     /// Reconstruct a scene end to end (SLRF): poses, fused cloud, LAZ, COLMAP, report.
@@ -45,6 +47,7 @@ fn main() {
         .init();
     let cli = Cli::parse();
     let result = match cli.command {
+        Command::Demo(args) => commands::demo::run(args),
         Command::Plan(args) => commands::plan::run(args),
         Command::Reconstruct(args) => commands::reconstruct::run(args),
         Command::Synth(args) => commands::synth::run(args),

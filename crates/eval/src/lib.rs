@@ -10,6 +10,7 @@ pub mod evaluate;
 pub mod nn;
 pub mod pose_metrics;
 pub mod report;
+pub mod run_seams;
 pub mod sample;
 pub mod scene_gt;
 pub mod seam;

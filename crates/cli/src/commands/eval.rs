@@ -5,6 +5,7 @@ use anyhow::{bail, Context, Result};
 use clap::Args;
 use geoff3d_eval::evaluate::{evaluate, EvalInput, EvalOptions};
 use geoff3d_eval::pose_metrics::NamedPose;
+use geoff3d_eval::run_seams::seam_edges_from_run;
 use geoff3d_eval::scene_gt::{load_gt_scene, read_cloud, read_gt_views};
 use geoff3d_eval::{AlignMode, IcpInit};
 use geoff3d_io::cameras_json::read_cameras_json;
@@ -83,6 +84,33 @@ fn points_of(path: &Path, which: &str) -> Result<Vec<[f64; 3]>> {
     Ok(cloud.points)
 }
 
+/// The evaluation input of a run directory against a GT scene: the fused cloud, the cameras,
+/// the GT cloud and cameras, and the seam edges from the chunk artifacts.
+pub fn run_input(outdir: &Path, scene: &Path, opts: &EvalOptions) -> Result<EvalInput> {
+    let mut notes = Vec::new();
+    let pred_points = points_of(&outdir.join("points.ply"), "predicted")?;
+    let cams_path = outdir.join("cameras.json");
+    let pred_cameras = if cams_path.is_file() {
+        Some(cameras_of_json(&cams_path)?)
+    } else {
+        notes.push(format!("{} not found", cams_path.display()));
+        None
+    };
+    let gt = load_gt_scene(scene, opts.max_points, opts.seed)?;
+    notes.extend(gt.notes);
+    let seam_edges = seam_edges_from_run(outdir, opts.seed)
+        .with_context(|| format!("reading the chunk artifacts of {}", outdir.display()))?;
+    let input = EvalInput {
+        pred_points,
+        gt_points: gt.points,
+        pred_cameras,
+        gt_cameras: Some(gt.cameras),
+        seam_edges,
+        notes,
+    };
+    Ok(input)
+}
+
 pub fn run(args: EvalArgs) -> Result<()> {
     let opts = EvalOptions {
         align: args.align,
@@ -90,7 +118,7 @@ pub fn run(args: EvalArgs) -> Result<()> {
         icp_init: args.icp_init,
         ..Default::default()
     };
-    let mut notes = Vec::new();
+    let notes = Vec::new();
     let (input, default_out) = if let Some(outdir) = &args.outdir {
         if args.pred_points.is_some() || args.gt_points.is_some() {
             bail!("give either OUTDIR --gt SCENE or --pred-points/--gt-points, not both");
@@ -98,24 +126,7 @@ pub fn run(args: EvalArgs) -> Result<()> {
         let Some(scene) = &args.gt else {
             bail!("OUTDIR needs --gt SCENE (the ground-truth scene directory)")
         };
-        let pred_points = points_of(&outdir.join("points.ply"), "predicted")?;
-        let cams_path = outdir.join("cameras.json");
-        let pred_cameras = if cams_path.is_file() {
-            Some(cameras_of_json(&cams_path)?)
-        } else {
-            notes.push(format!("{} not found", cams_path.display()));
-            None
-        };
-        let gt = load_gt_scene(scene, opts.max_points, opts.seed)?;
-        notes.extend(gt.notes);
-        let input = EvalInput {
-            pred_points,
-            gt_points: gt.points,
-            pred_cameras,
-            gt_cameras: Some(gt.cameras),
-            seam_edges: None,
-            notes,
-        };
+        let input = run_input(outdir, scene, &opts)?;
         (input, outdir.join("metrics.json"))
     } else {
         let (Some(pred), Some(gt)) = (&args.pred_points, &args.gt_points) else {
@@ -141,8 +152,13 @@ pub fn run(args: EvalArgs) -> Result<()> {
     let report = evaluate(input, &opts)?;
     print!("{}", report.table());
     let out = args.out.unwrap_or(default_out);
-    let text = serde_json::to_string_pretty(&report.to_json())?;
-    std::fs::write(&out, text + "\n").with_context(|| format!("writing {}", out.display()))?;
+    write_metrics(&report, &out)?;
     eprintln!("metrics written to {}", out.display());
     Ok(())
+}
+
+/// Write `metrics.json`.
+pub fn write_metrics(report: &geoff3d_eval::Report, out: &Path) -> Result<()> {
+    let text = serde_json::to_string_pretty(&report.to_json())?;
+    std::fs::write(out, text + "\n").with_context(|| format!("writing {}", out.display()))
 }

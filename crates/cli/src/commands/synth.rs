@@ -3,7 +3,9 @@
 
 use anyhow::Context as _;
 use clap::Args;
+use geoff3d_synth::scene_writer::WrittenScene;
 use geoff3d_synth::{generate_scene, Preset, SynthOptions};
+use std::path::Path;
 use std::path::PathBuf;
 
 #[derive(Args)]
@@ -36,19 +38,8 @@ pub fn run(args: SynthArgs) -> anyhow::Result<()> {
     options.width = args.width;
     options.height = args.height;
     options.pitch_deg = args.pitch;
-    let bar = crate::progress::bar(0, "rendering");
     let started = std::time::Instant::now();
-    let written = generate_scene(&options, &args.out, &|n| bar.set_length(n as u64), &|| {
-        bar.inc(1)
-    })
-    .with_context(|| {
-        format!(
-            "generating the {} scene into {}",
-            preset.name(),
-            args.out.display()
-        )
-    })?;
-    bar.finish_and_clear();
+    let written = generate_with_progress(&options, &args.out)?;
     let secs = started.elapsed().as_secs_f64();
     let n = written.names.len();
     println!(
@@ -60,4 +51,19 @@ pub fn run(args: SynthArgs) -> anyhow::Result<()> {
         args.out.display()
     );
     Ok(())
+}
+
+/// Render a scene with a progress bar.
+pub fn generate_with_progress(options: &SynthOptions, out: &Path) -> anyhow::Result<WrittenScene> {
+    let bar = crate::progress::bar(0, "rendering");
+    let written = generate_scene(options, out, &|n| bar.set_length(n as u64), &|| bar.inc(1))
+        .with_context(|| {
+            format!(
+                "generating the {} scene into {}",
+                options.preset.name(),
+                out.display()
+            )
+        })?;
+    bar.finish_and_clear();
+    Ok(written)
 }

@@ -1,0 +1,194 @@
+//! `geoff3d demo`: the whole product on a fresh machine in about a minute. A built-in
+//! simulated block survey is generated, reconstructed with the simulated predictor (prior noise
+//! as in the paper), evaluated against its ground truth, and drawn (top view by height, side
+//! profile along the flight axis); then the real drone images of the example survey are read
+//! (EXIF/XMP) and planned.
+
+use crate::commands::eval::{run_input, write_metrics};
+use crate::commands::plan::{
+    load_scene_with_progress, plan_with_progress, summary as plan_summary, write_plan_json,
+    FootprintArg, PipelineArg, PlanOptions,
+};
+use crate::commands::reconstruct::{
+    reconstruct_scene, summary, AlignArg, KeepArg, PerturbArg, RunOptions,
+};
+use crate::commands::synth::generate_with_progress;
+use anyhow::{bail, Context, Result};
+use clap::Args;
+use geoff3d_eval::evaluate::{evaluate, EvalOptions};
+use geoff3d_io::cloud_plot::{render_side_profile, render_top_view, PlotSettings};
+use geoff3d_io::ply::read_ply;
+use geoff3d_slrf::plan::plot::save_plan_plot;
+use geoff3d_slrf::plan::Plan;
+use geoff3d_slrf::run::OutputMode;
+use geoff3d_synth::{Preset, SynthOptions};
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// Marker file: a directory holding it was written by `geoff3d demo` and may be replaced.
+const MARKER: &str = "geoff3d-demo.txt";
+
+#[derive(Args, Debug)]
+pub struct DemoArgs {
+    /// Output directory (replaced if an earlier demo wrote it).
+    #[arg(long, default_value = "geoff3d-demo")]
+    pub out: PathBuf,
+    /// Views of the simulated block survey.
+    #[arg(long, default_value_t = 150)]
+    pub views: usize,
+    /// Image size of the simulated survey (reduced so the demo takes about a minute).
+    #[arg(long, default_value_t = 320)]
+    pub width: u32,
+    #[arg(long, default_value_t = 240)]
+    pub height: u32,
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Real drone images to import and plan after the simulation (skipped when absent).
+    #[arg(long, default_value = "../shared/data/mirafiori/images")]
+    pub images: PathBuf,
+}
+
+fn prepare(out: &Path) -> Result<()> {
+    if out.exists() {
+        let is_demo = out.join(MARKER).is_file();
+        let empty = std::fs::read_dir(out)
+            .map(|mut d| d.next().is_none())
+            .unwrap_or(false);
+        if !is_demo && !empty {
+            bail!(
+                "{} exists and was not written by `geoff3d demo`; choose another --out",
+                out.display()
+            );
+        }
+        if is_demo {
+            std::fs::remove_dir_all(out)
+                .with_context(|| format!("cannot clear {}", out.display()))?;
+        }
+    }
+    std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
+    std::fs::write(
+        out.join(MARKER),
+        "Written by `geoff3d demo`; the whole directory is replaced by the next demo.\n",
+    )
+    .with_context(|| format!("cannot write into {}", out.display()))
+}
+
+fn save_pictures(rec: &Path, plan: &Plan) -> Result<Vec<PathBuf>> {
+    let cloud = read_ply(&rec.join("points.ply"))?;
+    let settings = PlotSettings::default();
+    let mut written = Vec::new();
+    if let Some(c) = render_top_view(&cloud, &settings) {
+        let p = rec.join("top_view.png");
+        c.save_png(&p)?;
+        written.push(p);
+    }
+    // Side profile through the middle of the survey along the main flight axis, in a 5 m slab.
+    let ff = &plan.flight_frame;
+    if let Some(c) = render_side_profile(&cloud, ff.origin, ff.along, 5.0, &settings) {
+        let p = rec.join("side_profile.png");
+        c.save_png(&p)?;
+        written.push(p);
+    }
+    Ok(written)
+}
+
+const KEY_METRICS: [(&str, &str); 10] = [
+    ("accuracy_mean", "m"),
+    ("completeness_mean", "m"),
+    ("chamfer_l1", "m"),
+    ("fscore_1", ""),
+    ("fscore_5", ""),
+    ("ate_rmse", "m"),
+    ("rot_err_mean_deg", "°"),
+    ("gde_mean_deg", "°"),
+    ("seam_3d", "m"),
+    ("seam_z", "m"),
+];
+
+pub fn run(args: DemoArgs) -> Result<()> {
+    let started = Instant::now();
+    prepare(&args.out)?;
+    let scene_dir = args.out.join("scene");
+    let rec = args.out.join("reconstruction");
+    println!("geoff3d demo: SLRF on a SIMULATED block survey. The predictor is simulated (ground truth plus seeded errors); no network weights are used.");
+    let mut options = SynthOptions::new(Preset::Block, args.seed);
+    options.views = Some(args.views);
+    options.width = args.width;
+    options.height = args.height;
+    let written = generate_with_progress(&options, &scene_dir)?;
+    println!(
+        "1/4 simulated block scene: {} views at {}×{} → {}",
+        written.names.len(),
+        args.width,
+        args.height,
+        scene_dir.display()
+    );
+
+    let plan_opts = PlanOptions {
+        max_views: 30,
+        footprints: FootprintArg::PriorPlane,
+        pipeline: PipelineArg::Hierarchical,
+        ground_height: None,
+        min_chunk_size: 8,
+        origin: None,
+    };
+    let run_opts = RunOptions {
+        predictor: "simulated:anchored".into(),
+        weights: None,
+        model_config: None,
+        device: "cpu".into(),
+        align: AlignArg::Ga,
+        edge_align: None,
+        no_propagation: false,
+        seed: args.seed,
+        perturb: Some(PerturbArg::Paper),
+        voxel: "auto".into(),
+        voxel_keep: KeepArg::MostConfident,
+        max_points: None,
+        max_side: 518,
+    };
+    let report = reconstruct_scene(&scene_dir, &rec, &plan_opts, &run_opts, OutputMode::Force)?;
+    println!("2/4 reconstruction (priors perturbed as in the paper):");
+    print!("{}", summary(&report, &rec));
+
+    let opts = EvalOptions {
+        seed: args.seed,
+        ..Default::default()
+    };
+    let metrics = evaluate(run_input(&rec, &scene_dir, &opts)?, &opts)?;
+    write_metrics(&metrics, &rec.join("metrics.json"))?;
+    println!("3/4 evaluation against the ground truth (--align paper):");
+    println!("    {:<20} {:>10}", "metric", "value");
+    for (key, unit) in KEY_METRICS {
+        let v = metrics.get(key).unwrap_or(f64::NAN);
+        println!("    {key:<20} {v:>10.4} {unit}");
+    }
+    println!("    (all metrics: {})", rec.join("metrics.json").display());
+    let plan: Plan = serde_json::from_str(&std::fs::read_to_string(rec.join("plan.json"))?)?;
+    for p in save_pictures(&rec, &plan)? {
+        println!("    wrote {}", p.display());
+    }
+
+    if args.images.is_dir() {
+        println!(
+            "4/4 real drone images: EXIF/XMP import and plan of {}",
+            args.images.display()
+        );
+        let scene = load_scene_with_progress(&args.images, None)?;
+        let plan = plan_with_progress(&scene, &plan_opts.settings())?;
+        print!("{}", plan_summary(&scene, &plan));
+        let plan_path = args.out.join("real_plan.json");
+        write_plan_json(&plan, &plan_path)?;
+        let plot = args.out.join("real_plan.png");
+        save_plan_plot(&plan, &plot, 1200)?;
+        println!("    wrote {} and {}", plan_path.display(), plot.display());
+        println!("    (reconstructing real images needs network weights: geoff3d reconstruct DIR --predictor geoff3d --weights FILE)");
+    } else {
+        println!(
+            "4/4 real-image example skipped: {} not found (pass --images DIR)",
+            args.images.display()
+        );
+    }
+    println!("demo finished in {:.1} s", started.elapsed().as_secs_f64());
+    Ok(())
+}
