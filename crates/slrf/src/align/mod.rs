@@ -59,6 +59,14 @@ fn representative(
     best.into_iter().map(|(k, (c, p, _))| (k, (c, p))).collect()
 }
 
+/// How the merge steps estimate their transforms.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PostAlignSettings {
+    pub estimator: Estimator,
+    pub correspondences: CorrespondenceSettings,
+    pub seed: u64,
+}
+
 /// Apply the merge steps: each moved subtree is aligned onto its anchor from the shared views'
 /// pixel correspondences and the edge transform is composed into every moved chunk
 /// (`T ← T_edge ∘ T`). Failed chunks (`usable[c] == false`) take no part.
@@ -68,10 +76,9 @@ pub fn post_align(
     usable: &[bool],
     source: &dyn ViewSource,
     transforms: &mut [Sim3],
-    estimator: Estimator,
-    corr: &CorrespondenceSettings,
-    seed: u64,
+    settings: &PostAlignSettings,
 ) -> Result<Vec<EdgeRecord>, String> {
+    let (estimator, corr, seed) = (settings.estimator, &settings.correspondences, settings.seed);
     let mut records = Vec::new();
     for (k, step) in steps.iter().enumerate() {
         let anchor: Vec<usize> = step.anchor.iter().copied().filter(|&c| usable[c]).collect();
@@ -236,9 +243,11 @@ mod tests {
             &[true, true],
             &Mem(mem),
             &mut transforms,
-            Estimator::GaRigid,
-            &CorrespondenceSettings::default(),
-            9,
+            &PostAlignSettings {
+                estimator: Estimator::GaRigid,
+                correspondences: CorrespondenceSettings::default(),
+                seed: 9,
+            },
         )
         .unwrap();
         assert_eq!(rec.len(), 1);

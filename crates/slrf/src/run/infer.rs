@@ -96,6 +96,9 @@ pub fn view_working_size(scene: &Scene, i: usize, max_side: u32) -> (u32, u32) {
     working_size(v.width, v.height, max_side, PATCH)
 }
 
+/// De-normalised views and their frame, or why the chunk failed.
+type Predicted = Result<(Vec<ArtifactView>, OutputFrame), String>;
+
 /// State carried from chunk to chunk.
 pub struct InferState {
     cache: Option<DepthCache>,
@@ -213,10 +216,7 @@ impl InferContext<'_> {
     }
 
     /// Predict and de-normalise one chunk, retrying once.
-    fn predict(
-        &self,
-        input: &ChunkInput,
-    ) -> (Result<(Vec<ArtifactView>, OutputFrame), String>, usize, f64) {
+    fn predict(&self, input: &ChunkInput) -> (Predicted, usize, f64) {
         let norm = Normalisation {
             centre: input.centre,
             scale: input.scale,

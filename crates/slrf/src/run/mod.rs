@@ -14,7 +14,7 @@ pub mod store;
 use crate::align::correspondences::CorrespondenceSettings;
 use crate::align::estimate::{Estimate, Estimator};
 use crate::align::hierarchy::{chain_merge_steps, tree_merge_steps};
-use crate::align::{global_align, post_align, ChunkViewRef, EdgeRecord};
+use crate::align::{global_align, post_align, ChunkViewRef, EdgeRecord, PostAlignSettings};
 use crate::error::SlrfError;
 use crate::fuse::{FusionSettings, VoxelGrid};
 use crate::plan::{Pipeline, Plan};
@@ -301,17 +301,13 @@ fn align_chunks(
         Pipeline::Temporal => chain_merge_steps(plan.chunks.len()),
     };
     let mut pre_global = leaf.clone();
-    let edges = post_align(
-        &steps,
-        &chunk_views,
-        &usable,
-        store,
-        &mut pre_global,
-        s.edge,
-        &s.correspondences,
-        s.seed,
-    )
-    .map_err(SlrfError::Run)?;
+    let post = PostAlignSettings {
+        estimator: s.edge,
+        correspondences: s.correspondences,
+        seed: s.seed,
+    };
+    let edges = post_align(&steps, &chunk_views, &usable, store, &mut pre_global, &post)
+        .map_err(SlrfError::Run)?;
     // Global: each view's camera from its core chunk, onto its prior.
     let (mut src, mut dst) = (Vec::new(), Vec::new());
     for (k, c) in plan.chunks.iter().enumerate() {
@@ -369,6 +365,9 @@ fn voxel_size(s: &FusionSettings, outcomes: &[ChunkOutcome], notes: &mut Vec<Str
     }
 }
 
+/// A point offered to the voxel grid: position, colour, confidence.
+type FusedPoint = ([f64; 3], [u8; 3], f32);
+
 /// Stream the confident core-view points of every chunk into the voxel grid.
 fn fuse_chunks(
     req: &RunRequest,
@@ -392,7 +391,7 @@ fn fuse_chunks(
             .enumerate()
             .filter(|(_, i)| c.core_views.contains(i))
             .collect();
-        let per_view: Vec<(Vec<([f64; 3], [u8; 3], f32)>, bool)> = core
+        let per_view: Vec<(Vec<FusedPoint>, bool)> = core
             .par_iter()
             .map(|&(pos, i)| {
                 let v = &views[pos];
@@ -473,8 +472,10 @@ pub fn reconstruct(
         req.plan.chunks.len(),
     )?;
     let chunks_dir: PathBuf = req.out.join("chunks");
-    let mut timings = Timings::default();
-    timings.before = req.timings_before.clone();
+    let mut timings = Timings {
+        before: req.timings_before.clone(),
+        ..Default::default()
+    };
 
     progress(&Progress::Stage("inference"));
     let t0 = Instant::now();

@@ -7,10 +7,13 @@ use std::collections::VecDeque;
 use std::path::PathBuf;
 use std::sync::{Arc, Mutex};
 
+/// The decoded views of one chunk, shared between passes.
+pub type ChunkViews = Arc<Vec<Arc<ArtifactView>>>;
+
 pub struct ChunkStore {
     dir: PathBuf,
     capacity: usize,
-    cache: Mutex<VecDeque<(usize, Arc<Vec<Arc<ArtifactView>>>)>>,
+    cache: Mutex<VecDeque<(usize, ChunkViews)>>,
 }
 
 impl ChunkStore {
@@ -27,7 +30,7 @@ impl ChunkStore {
     }
 
     /// The views of chunk `id`'s artifact.
-    pub fn views(&self, id: usize) -> Result<Arc<Vec<Arc<ArtifactView>>>, String> {
+    pub fn views(&self, id: usize) -> Result<ChunkViews, String> {
         {
             let cache = self.cache.lock().expect("chunk cache lock");
             if let Some((_, v)) = cache.iter().find(|(c, _)| *c == id) {
@@ -35,8 +38,7 @@ impl ChunkStore {
             }
         }
         let art = ChunkArtifact::read(&self.path(id)).map_err(|e| e.to_string())?;
-        let views: Arc<Vec<Arc<ArtifactView>>> =
-            Arc::new(art.views.into_iter().map(Arc::new).collect());
+        let views: ChunkViews = Arc::new(art.views.into_iter().map(Arc::new).collect());
         let mut cache = self.cache.lock().expect("chunk cache lock");
         cache.push_back((id, views.clone()));
         while cache.len() > self.capacity {

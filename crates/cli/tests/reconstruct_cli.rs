@@ -1,0 +1,253 @@
+//! `geoff3d reconstruct` and `geoff3d demo` as a user runs them: outputs, misuse, a run
+//! killed with SIGKILL and resumed, the network path with the tiny fixture weights.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+use std::time::{Duration, Instant};
+
+fn geoff3d() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_geoff3d"))
+}
+
+fn shared() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared")
+}
+
+fn ok(out: &Output) -> String {
+    let stdout = String::from_utf8_lossy(&out.stdout).to_string();
+    assert!(
+        out.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    stdout
+}
+
+fn synth(dir: &Path, views: usize, w: u32, h: u32) {
+    ok(&geoff3d()
+        .args([
+            "synth",
+            "--preset",
+            "block",
+            "--seed",
+            "4",
+            "--views",
+            &views.to_string(),
+        ])
+        .args([
+            "--width",
+            &w.to_string(),
+            "--height",
+            &h.to_string(),
+            "--out",
+        ])
+        .arg(dir)
+        .output()
+        .unwrap());
+}
+
+fn reconstruct(scene: &Path, out: &Path, extra: &[&str]) -> Output {
+    geoff3d()
+        .arg("reconstruct")
+        .arg(scene)
+        .arg("--out")
+        .arg(out)
+        .args(["--max-views", "10", "--perturb", "paper", "--seed", "3"])
+        .args(extra)
+        .output()
+        .unwrap()
+}
+
+const OUTPUTS: [&str; 7] = [
+    "points.ply",
+    "points.laz",
+    "cameras.json",
+    "plan.json",
+    "sparse/0/cameras.txt",
+    "sparse/0/images.txt",
+    "sparse/0/points3D.txt",
+];
+
+#[test]
+fn killed_run_resumes_to_identical_outputs() {
+    let dir = tempfile::tempdir().unwrap();
+    let scene = dir.path().join("scene");
+    synth(&scene, 120, 128, 96);
+    let reference = dir.path().join("reference");
+    let stdout = ok(&reconstruct(&scene, &reference, &[]));
+    assert!(stdout.contains("0 failed"), "{stdout}");
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(reference.join("report.json")).unwrap())
+            .unwrap();
+    let n_chunks = report["counts"]["chunks"].as_u64().unwrap() as usize;
+    assert!(n_chunks >= 8, "{n_chunks} chunks");
+
+    // Kill a second run with SIGKILL as soon as its first chunk artifact is on disk.
+    let killed = dir.path().join("killed");
+    let mut child = geoff3d()
+        .arg("reconstruct")
+        .arg(&scene)
+        .arg("--out")
+        .arg(&killed)
+        .args(["--max-views", "10", "--perturb", "paper", "--seed", "3"])
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let artifacts = |d: &Path| -> usize {
+        std::fs::read_dir(d.join("chunks"))
+            .map(|e| {
+                e.filter_map(|e| e.ok())
+                    .filter(|e| e.file_name().to_string_lossy().ends_with(".safetensors"))
+                    .count()
+            })
+            .unwrap_or(0)
+    };
+    let t0 = Instant::now();
+    while artifacts(&killed) == 0 && t0.elapsed() < Duration::from_secs(120) {
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    child.kill().unwrap(); // SIGKILL on Unix
+    child.wait().unwrap();
+    let survived = artifacts(&killed);
+    assert!(
+        survived >= 1 && survived < n_chunks,
+        "kill came too late: {survived} of {n_chunks} chunks"
+    );
+    assert!(!killed.join("report.json").exists());
+
+    // Without --resume the directory is refused; with it the run completes.
+    let refused = reconstruct(&scene, &killed, &[]);
+    assert!(!refused.status.success());
+    assert!(String::from_utf8_lossy(&refused.stderr).contains("--resume"));
+    ok(&reconstruct(&scene, &killed, &["--resume"]));
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(killed.join("report.json")).unwrap())
+            .unwrap();
+    // At most the chunk in flight was lost.
+    assert_eq!(
+        report["counts"]["chunks_resumed"].as_u64().unwrap() as usize,
+        survived
+    );
+    for f in OUTPUTS {
+        let a = std::fs::read(reference.join(f)).unwrap();
+        let b = std::fs::read(killed.join(f)).unwrap();
+        assert!(
+            a == b,
+            "{f} differs between the uninterrupted and the resumed run"
+        );
+    }
+}
+
+#[test]
+fn misuse_gets_clear_errors() {
+    let dir = tempfile::tempdir().unwrap();
+    // Real images have no ground truth: the simulated predictor cannot run on them.
+    let out = reconstruct(
+        &shared().join("data/mirafiori/images"),
+        &dir.path().join("o"),
+        &[],
+    );
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("ground truth") && err.contains("--weights"),
+        "{err}"
+    );
+    // A network predictor without weights.
+    let scene = dir.path().join("scene");
+    synth(&scene, 20, 64, 48);
+    let out = reconstruct(&scene, &dir.path().join("o2"), &["--predictor", "geoff3d"]);
+    assert!(String::from_utf8_lossy(&out.stderr).contains("needs --weights"));
+    let out = reconstruct(&scene, &dir.path().join("o3"), &["--predictor", "nope"]);
+    assert!(String::from_utf8_lossy(&out.stderr).contains("unknown predictor"));
+    let out = reconstruct(&scene, &dir.path().join("o4"), &["--voxel", "0"]);
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--voxel"));
+}
+
+#[test]
+fn network_predictor_runs_end_to_end_with_tiny_weights() {
+    let dir = tempfile::tempdir().unwrap();
+    let scene = dir.path().join("scene");
+    synth(&scene, 16, 112, 84);
+    let fixture = shared().join("fixtures/model/geoff3d_tiny");
+    let out = dir.path().join("rec");
+    let stdout = ok(&geoff3d()
+        .arg("reconstruct")
+        .arg(&scene)
+        .arg("--out")
+        .arg(&out)
+        .args([
+            "--predictor",
+            "geoff3d",
+            "--max-views",
+            "10",
+            "--max-side",
+            "112",
+            "--voxel",
+            "auto",
+        ])
+        .arg("--weights")
+        .arg(fixture.join("weights.safetensors"))
+        .arg("--model-config")
+        .arg(fixture.join("config.json"))
+        .output()
+        .unwrap());
+    assert!(
+        stdout.contains("predictor geoff3d (network)") && stdout.contains("0 failed"),
+        "{stdout}"
+    );
+    let cams: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("cameras.json")).unwrap()).unwrap();
+    assert_eq!(cams["cameras"].as_array().unwrap().len(), 16);
+}
+
+#[test]
+fn demo_runs_and_evaluates() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("demo");
+    let stdout = ok(&geoff3d()
+        .args([
+            "demo", "--views", "40", "--width", "96", "--height", "72", "--out",
+        ])
+        .arg(&out)
+        .arg("--images")
+        .arg(shared().join("data/mirafiori/images"))
+        .output()
+        .unwrap());
+    assert!(
+        stdout.contains("SIMULATED") && stdout.contains("fscore_1") && stdout.contains("33 used"),
+        "{stdout}"
+    );
+    for f in [
+        "reconstruction/metrics.json",
+        "reconstruction/top_view.png",
+        "reconstruction/side_profile.png",
+        "real_plan.png",
+    ] {
+        assert!(out.join(f).is_file(), "{f}");
+    }
+    let m: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(out.join("reconstruction/metrics.json")).unwrap(),
+    )
+    .unwrap();
+    assert!(m["fscore_5"].as_f64().unwrap() > 0.9, "{m}");
+    assert!(m["seam_3d"].as_f64().unwrap().is_finite());
+    // A second demo replaces the first; a foreign directory is refused.
+    ok(&geoff3d()
+        .args([
+            "demo", "--views", "20", "--width", "64", "--height", "48", "--images", "none", "--out",
+        ])
+        .arg(&out)
+        .output()
+        .unwrap());
+    let foreign = dir.path().join("foreign");
+    std::fs::create_dir_all(&foreign).unwrap();
+    std::fs::write(foreign.join("keep.txt"), "x").unwrap();
+    let r = geoff3d()
+        .args(["demo", "--out"])
+        .arg(&foreign)
+        .output()
+        .unwrap();
+    assert!(!r.status.success() && foreign.join("keep.txt").exists());
+}

@@ -1,0 +1,326 @@
+//! SLRF end to end on small simulated surveys: the simulated predictor over a generated block
+//! scene, checked against the scene's ground truth; resume from artifacts; failed chunks.
+
+use geoff3d_core::predictor::{Capabilities, ChunkInput, ChunkPrediction, PredictError, Predictor};
+use geoff3d_io::cameras_json::read_cameras_json;
+use geoff3d_io::Scene;
+use geoff3d_slrf::plan::{plan_scene, Pipeline, Plan, PlanSettings};
+use geoff3d_slrf::run::infer::ChunkStatus;
+use geoff3d_slrf::run::report::RunReport;
+use geoff3d_slrf::run::{reconstruct, OutputMode, RunRequest, RunSettings};
+use geoff3d_slrf::SlrfError;
+use geoff3d_synth::{generate_scene, Preset, Profile, SimulatedPredictor, SynthOptions};
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::OnceLock;
+
+/// One generated block scene shared by the tests (kept for the whole test binary).
+fn scene_dir() -> &'static Path {
+    static DIR: OnceLock<tempfile::TempDir> = OnceLock::new();
+    DIR.get_or_init(|| {
+        let dir = tempfile::tempdir().unwrap();
+        let mut o = SynthOptions::new(Preset::Block, 3);
+        o.views = Some(60);
+        o.width = 128;
+        o.height = 96;
+        generate_scene(&o, dir.path(), &|_| {}, &|| {}).unwrap();
+        dir
+    })
+    .path()
+}
+
+fn load() -> (Scene, Plan) {
+    let scene = geoff3d_io::load_scene(scene_dir()).unwrap();
+    let plan = plan_scene(&scene, &PlanSettings::default(), &|_, _| {}).unwrap();
+    (scene, plan)
+}
+
+fn run(
+    scene: &Scene,
+    plan: &Plan,
+    p: &dyn Predictor,
+    s: &RunSettings,
+    out: &Path,
+    mode: OutputMode,
+) -> Result<RunReport, SlrfError> {
+    let req = RunRequest {
+        scene,
+        plan,
+        predictor: p,
+        settings: s,
+        out,
+        mode,
+        timings_before: vec![],
+        report_extra: Default::default(),
+    };
+    reconstruct(&req, &|_| {})
+}
+
+/// Median camera-centre error against GT, without any alignment (georeferenced output).
+fn median_centre_error(scene: &Scene, out: &Path) -> f64 {
+    let cams = read_cameras_json(&out.join("cameras.json")).unwrap();
+    let mut e: Vec<f64> = cams
+        .cameras
+        .iter()
+        .map(|c| {
+            let gt = scene.view_by_name(&c.name).unwrap().gt_c2w.unwrap();
+            (c.pose().t - gt.t).norm()
+        })
+        .collect();
+    e.sort_by(f64::total_cmp);
+    e[e.len() / 2]
+}
+
+#[test]
+fn anchored_run_is_georeferenced_and_complete() {
+    let (scene, plan) = load();
+    assert!(plan.chunks.len() >= 3);
+    let out = tempfile::tempdir().unwrap();
+    let p = SimulatedPredictor::new(&scene, Profile::anchored()).unwrap();
+    let r = run(
+        &scene,
+        &plan,
+        &p,
+        &RunSettings::default(),
+        out.path(),
+        OutputMode::Fresh,
+    )
+    .unwrap();
+    assert_eq!(r.counts.chunks_failed, 0);
+    assert_eq!(r.counts.cameras_written, 60);
+    assert!(r.counts.points > 10_000);
+    for f in [
+        "points.ply",
+        "points.laz",
+        "cameras.json",
+        "plan.json",
+        "report.json",
+        "sparse/0/images.txt",
+        "chunks/alignment.json",
+    ] {
+        assert!(out.path().join(f).exists(), "{f} missing");
+    }
+    // Post-alignment edges were estimated from real correspondences, never tilting.
+    assert!(
+        r.edges
+            .iter()
+            .all(|e| e.transform.valid && e.transform.tilt_deg < 1e-9),
+        "{:?}",
+        r.edges
+    );
+    assert!(r.global.valid && r.global.tilt_deg < 1e-9);
+    // Without any evaluation alignment the cameras sit on the GT within the simulated noise.
+    let err = median_centre_error(&scene, out.path());
+    assert!(err < 0.5, "median centre error {err} m");
+}
+
+#[test]
+fn exact_predictor_reproduces_ground_truth() {
+    let (scene, plan) = load();
+    let out = tempfile::tempdir().unwrap();
+    let p = SimulatedPredictor::new(&scene, Profile::anchored().without_errors()).unwrap();
+    let r = run(
+        &scene,
+        &plan,
+        &p,
+        &RunSettings::default(),
+        out.path(),
+        OutputMode::Fresh,
+    )
+    .unwrap();
+    assert!(median_centre_error(&scene, out.path()) < 1e-3);
+    for e in &r.edges {
+        assert!(
+            e.transform.translation.iter().all(|t| t.abs() < 1e-3),
+            "{e:?}"
+        );
+        assert!(e.transform.yaw_deg.abs() < 1e-4, "{e:?}");
+    }
+}
+
+fn files_of(dir: &Path) -> Vec<(PathBuf, Vec<u8>)> {
+    [
+        "points.ply",
+        "points.laz",
+        "cameras.json",
+        "plan.json",
+        "sparse/0/cameras.txt",
+        "sparse/0/images.txt",
+        "sparse/0/points3D.txt",
+        "chunks/alignment.json",
+    ]
+    .iter()
+    .map(|f| {
+        (
+            PathBuf::from(f),
+            std::fs::read(dir.join(f)).unwrap_or_else(|e| panic!("{f}: {e}")),
+        )
+    })
+    .collect()
+}
+
+#[test]
+fn resume_after_losing_chunks_is_byte_identical_and_misuse_is_refused() {
+    let (scene, plan) = load();
+    let p = SimulatedPredictor::new(&scene, Profile::anchored()).unwrap();
+    let s = RunSettings::with_align(geoff3d_slrf::run::AlignChoice::Ga, 7);
+    let a = tempfile::tempdir().unwrap();
+    run(&scene, &plan, &p, &s, a.path(), OutputMode::Fresh).unwrap();
+    let b = tempfile::tempdir().unwrap();
+    run(&scene, &plan, &p, &s, b.path(), OutputMode::Fresh).unwrap();
+    // An interrupted run: only the first chunk's artifact survived, plus a half-written file.
+    for k in 1..plan.chunks.len() {
+        std::fs::remove_file(geoff3d_io::chunk_artifact::artifact_path(
+            &b.path().join("chunks"),
+            k,
+        ))
+        .unwrap();
+    }
+    std::fs::write(
+        b.path().join("chunks/chunk_00001.safetensors.99.partial"),
+        b"junk",
+    )
+    .unwrap();
+    for f in ["points.ply", "cameras.json", "report.json"] {
+        std::fs::remove_file(b.path().join(f)).unwrap();
+    }
+    // Without --resume or --force the directory is refused.
+    let e = run(&scene, &plan, &p, &s, b.path(), OutputMode::Fresh).unwrap_err();
+    assert!(e.to_string().contains("--resume"), "{e}");
+    let r = run(&scene, &plan, &p, &s, b.path(), OutputMode::Resume).unwrap();
+    assert_eq!(r.counts.chunks_resumed, 1);
+    assert_eq!(r.counts.chunks_predicted, plan.chunks.len() - 1);
+    for ((name, x), (_, y)) in files_of(a.path()).into_iter().zip(files_of(b.path())) {
+        assert!(x == y, "{} differs after resume", name.display());
+    }
+    assert!(!b
+        .path()
+        .join("chunks/chunk_00001.safetensors.99.partial")
+        .exists());
+    // Resuming with other settings is refused; --force replaces the run.
+    let other = RunSettings::with_align(geoff3d_slrf::run::AlignChoice::Ga, 8);
+    let e = run(&scene, &plan, &p, &other, b.path(), OutputMode::Resume).unwrap_err();
+    assert!(e.to_string().contains("other inputs or settings"), "{e}");
+    let r = run(&scene, &plan, &p, &other, b.path(), OutputMode::Force).unwrap();
+    assert_eq!(r.counts.chunks_resumed, 0);
+}
+
+#[test]
+fn free_frame_predictor_is_placed_by_sim3() {
+    let (scene, plan) = load();
+    let out = tempfile::tempdir().unwrap();
+    let p = SimulatedPredictor::new(&scene, Profile::free()).unwrap();
+    let r = run(
+        &scene,
+        &plan,
+        &p,
+        &RunSettings::default(),
+        out.path(),
+        OutputMode::Fresh,
+    )
+    .unwrap();
+    assert!(r
+        .chunks
+        .iter()
+        .all(|c| c.leaf.as_ref().unwrap().estimator
+            == geoff3d_slrf::align::estimate::Estimator::Sim3));
+    let err = median_centre_error(&scene, out.path());
+    assert!(err < 3.0, "median centre error {err} m");
+}
+
+#[test]
+fn temporal_pipeline_chains_windows_without_propagation() {
+    let scene = geoff3d_io::load_scene(scene_dir()).unwrap();
+    let settings = PlanSettings {
+        pipeline: Pipeline::Temporal,
+        ..Default::default()
+    };
+    let plan = plan_scene(&scene, &settings, &|_, _| {}).unwrap();
+    let out = tempfile::tempdir().unwrap();
+    let p = SimulatedPredictor::new(&scene, Profile::anchored()).unwrap();
+    let mut s = RunSettings::with_align(geoff3d_slrf::run::AlignChoice::Sim3, 0);
+    s.propagation = false;
+    let r = run(&scene, &plan, &p, &s, out.path(), OutputMode::Fresh).unwrap();
+    assert_eq!(r.edges.len(), plan.chunks.len() - 1);
+    assert!(r.edges.iter().all(|e| e.node.starts_with("chain:")));
+    assert!(r.chunks.iter().all(|c| c.depth_priors == 0));
+    let err = median_centre_error(&scene, out.path());
+    // A Sim(3) chain over strips tilts (the weakness the paper points out): loose bound.
+    assert!(
+        err < 5.0,
+        "median centre error {err} m; edges {:?}",
+        r.edges
+    );
+}
+
+/// Fails every call for chunk 1 until switched on.
+struct Flaky<'a> {
+    inner: &'a dyn Predictor,
+    healthy: AtomicBool,
+}
+
+impl Predictor for Flaky<'_> {
+    fn name(&self) -> String {
+        self.inner.name()
+    }
+    fn capabilities(&self) -> Capabilities {
+        self.inner.capabilities()
+    }
+    fn predict(&self, input: &ChunkInput) -> Result<ChunkPrediction, PredictError> {
+        if input.chunk_id == 1 && !self.healthy.load(Ordering::SeqCst) {
+            return Err(PredictError::Failed("simulated device error".into()));
+        }
+        self.inner.predict(input)
+    }
+}
+
+#[test]
+fn a_failed_chunk_is_reported_and_rerun_on_resume() {
+    let (scene, plan) = load();
+    let out = tempfile::tempdir().unwrap();
+    let sim = SimulatedPredictor::new(&scene, Profile::anchored()).unwrap();
+    let p = Flaky {
+        inner: &sim,
+        healthy: AtomicBool::new(false),
+    };
+    let r = run(
+        &scene,
+        &plan,
+        &p,
+        &RunSettings::default(),
+        out.path(),
+        OutputMode::Fresh,
+    )
+    .unwrap();
+    assert_eq!(r.counts.chunks_failed, 1);
+    assert_eq!(r.failed_chunks[0].id, 1);
+    assert!(r.failed_chunks[0]
+        .error
+        .as_deref()
+        .unwrap()
+        .contains("simulated device error"));
+    assert_eq!(
+        r.counts.cameras_written,
+        60 - plan.chunks[1].core_views.len()
+    );
+    p.healthy.store(true, Ordering::SeqCst);
+    let r = run(
+        &scene,
+        &plan,
+        &p,
+        &RunSettings::default(),
+        out.path(),
+        OutputMode::Resume,
+    )
+    .unwrap();
+    assert_eq!(r.counts.chunks_failed, 0);
+    assert_eq!(r.counts.chunks_predicted, 1);
+    assert_eq!(
+        r.chunks
+            .iter()
+            .filter(|c| c.status == ChunkStatus::Resumed)
+            .count(),
+        plan.chunks.len() - 1
+    );
+    assert_eq!(r.counts.cameras_written, 60);
+}
