@@ -8,8 +8,15 @@
 //! ```
 //!
 //! Cases: pi3_n2 pi3_n4 pi3_n8 pi3x_n2 pi3x_n4 pi3x_n4_priors pi3_tiny pi3x_tiny geoff3d_tiny.
+//!
+//! Two more cases feed the projection of a full 30-view 518×392 chunk (no reference timing):
+//! * `pi3_n2_392x518`: a full-size case at another image size (`<variant>_n<N>[_priors][_HxW]`,
+//!   default 224×224; here H = 392, W = 518);
+//! * `attn_global_30x518x392`: one global decoder attention of that chunk (16 heads of 64,
+//!   30·(37·28 + 5) = 31,230 keys) on a sample of 2,048 query rows, extrapolated to all rows.
 
 use candle_core::{Device, Tensor};
+use geoff3d_model::attention::attention;
 use geoff3d_model::params::{Params, SyntheticParams};
 use geoff3d_model::runner::{load_network, read_inputs};
 use geoff3d_model::{Inputs, ModelConfig, Network, Trace};
@@ -27,21 +34,59 @@ fn peak_rss_gib() -> f64 {
         .unwrap_or(f64::NAN)
 }
 
-/// Deterministic pseudo-random images in [0, 1].
-fn images(n: usize, side: usize) -> Tensor {
-    let data: Vec<f32> = (0..n * 3 * side * side)
+/// Deterministic pseudo-random values in [0, 1].
+fn uniform(len: usize) -> Vec<f32> {
+    (0..len)
         .map(|i| ((i as f32 * 0.618_034).fract() + (i as f32 * 0.000_37).sin().abs()) * 0.5)
-        .collect();
-    Tensor::from_vec(data, (1, n, 3, side, side), &Device::Cpu).expect("image tensor")
+        .collect()
+}
+
+/// Deterministic pseudo-random images in [0, 1].
+fn images(n: usize, (hh, ww): (usize, usize)) -> Tensor {
+    Tensor::from_vec(uniform(n * 3 * hh * ww), (1, n, 3, hh, ww), &Device::Cpu)
+        .expect("image tensor")
+}
+
+/// One global decoder attention of a 30-view 518×392 chunk on a sample of query rows.
+fn global_attention_case() {
+    let (heads, hd) = (16, 64);
+    let keys = 30 * (37 * 28 + 5);
+    let rows = 2048;
+    let t = |len: usize, scale: f32| {
+        let v: Vec<f32> = uniform(heads * len * hd)
+            .iter()
+            .map(|x| (x - 0.5) * scale)
+            .collect();
+        Tensor::from_vec(v, (1, heads, len, hd), &Device::Cpu).expect("tensor")
+    };
+    let (q, k, v) = (t(rows, 2.0), t(keys, 2.0), t(keys, 1.0));
+    let scale = 1.0 / (hd as f64).sqrt();
+    attention(&q, &k, &v, scale).expect("attention");
+    let mut times = Vec::new();
+    for _ in 0..3 {
+        let t = Instant::now();
+        attention(&q, &k, &v, scale).expect("attention");
+        times.push(t.elapsed().as_secs_f64());
+    }
+    times.sort_by(|a, b| a.total_cmp(b));
+    let median = times[1];
+    let flop = 4.0 * (rows * keys * hd * heads) as f64;
+    let full = median * keys as f64 / rows as f64;
+    println!(
+        "| attn_global_30x518x392 | {rows} of {keys} query rows: median {median:.3} s ({:.1} GFLOP/s) | one full layer {full:.1} s | 18 global layers {:.1} min | peak RSS {:.2} GiB |",
+        flop / median / 1e9,
+        18.0 * full / 60.0,
+        peak_rss_gib()
+    );
 }
 
 /// The priors of the reference priors row: f = 0.9·W at the centre, 5° rotations, 0.5-unit
 /// steps along x, depths in [2, 3], all masks on.
-fn with_priors(mut inp: Inputs, n: usize, side: usize) -> Inputs {
-    let f = 0.9 * side as f32;
-    let c = side as f32 / 2.0;
+fn with_priors(mut inp: Inputs, n: usize, (hh, ww): (usize, usize)) -> Inputs {
+    let f = 0.9 * ww as f32;
+    let (cx, cy) = (ww as f32 / 2.0, hh as f32 / 2.0);
     let k: Vec<f32> = (0..n)
-        .flat_map(|_| [f, 0.0, c, 0.0, f, c, 0.0, 0.0, 1.0])
+        .flat_map(|_| [f, 0.0, cx, 0.0, f, cy, 0.0, 0.0, 1.0])
         .collect();
     let mut poses = Vec::new();
     for i in 0..n {
@@ -65,12 +110,12 @@ fn with_priors(mut inp: Inputs, n: usize, side: usize) -> Inputs {
             1.0,
         ]);
     }
-    let depths: Vec<f32> = (0..n * side * side)
+    let depths: Vec<f32> = (0..n * hh * ww)
         .map(|i| 2.0 + (i as f32 * 0.377_19).fract())
         .collect();
     inp.intrinsics = Some(Tensor::from_vec(k, (1, n, 3, 3), &Device::Cpu).expect("K"));
     inp.poses_c2w = Some(Tensor::from_vec(poses, (1, n, 4, 4), &Device::Cpu).expect("poses"));
-    inp.depths = Some(Tensor::from_vec(depths, (1, n, side, side), &Device::Cpu).expect("depths"));
+    inp.depths = Some(Tensor::from_vec(depths, (1, n, hh, ww), &Device::Cpu).expect("depths"));
     inp.mask_depth = Some(vec![true; n]);
     inp.mask_ray = Some(vec![true; n]);
     inp.mask_pose = Some(vec![true; n]);
@@ -79,6 +124,10 @@ fn with_priors(mut inp: Inputs, n: usize, side: usize) -> Inputs {
 
 fn main() {
     let case = std::env::args().nth(1).unwrap_or_else(|| "pi3_tiny".into());
+    if case == "attn_global_30x518x392" {
+        global_attention_case();
+        return;
+    }
     let t0 = Instant::now();
     let (net, inputs, runs): (Network, Inputs, usize) = if case.ends_with("_tiny") {
         let dir = PathBuf::from(concat!(
@@ -97,19 +146,27 @@ fn main() {
         )
     } else {
         let (variant, rest) = case.split_once("_n").expect("case like pi3_n2");
-        let priors = rest.ends_with("_priors");
-        let n: usize = rest
-            .trim_end_matches("_priors")
-            .parse()
+        let mut parts = rest.split('_');
+        let n: usize = parts
+            .next()
+            .and_then(|s| s.parse().ok())
             .expect("view count");
+        let (mut priors, mut size) = (false, (224, 224));
+        for part in parts {
+            match part.split_once('x') {
+                _ if part == "priors" => priors = true,
+                Some((h, w)) => size = (h.parse().expect("height"), w.parse().expect("width")),
+                None => panic!("unknown case suffix '{part}'"),
+            }
+        }
         let cfg = ModelConfig::preset(variant).expect("preset");
         let mut src = SyntheticParams {
             device: Device::Cpu,
         };
         let net = Network::load(&cfg, &mut Params::new(&mut src), &Device::Cpu).expect("build");
-        let mut inputs = Inputs::images_only(images(n, 224));
+        let mut inputs = Inputs::images_only(images(n, size));
         if priors {
-            inputs = with_priors(inputs, n, 224);
+            inputs = with_priors(inputs, n, size);
         }
         (net, inputs, 3)
     };

@@ -5,8 +5,7 @@
 use crate::config::{CameraHeadConfig, ConvHeadConfig};
 use crate::error::{ModelError, Result};
 use crate::layers::{
-    conv2d, conv3x3_replicate, conv_transpose2x2, group_norm, linear, Conv2d, ConvTranspose2d,
-    GroupNorm, Linear,
+    conv2d, group_norm, linear, Conv2d, Conv3x3, ConvTranspose2x2, GroupNorm, Linear,
 };
 use crate::params::Params;
 use crate::trace::Trace;
@@ -71,9 +70,9 @@ pub fn uv_grid(h: usize, w: usize, ar: f64, device: &Device) -> Result<Tensor> {
 /// `x + layers(x)`: GroupNorm(1) → ReLU → conv3×3 (C→2C) → GroupNorm(2C/32) → ReLU → conv3×3.
 struct ResidualConvBlock {
     norm0: GroupNorm,
-    conv2: Conv2d,
+    conv2: Conv3x3,
     norm3: GroupNorm,
-    conv5: Conv2d,
+    conv5: Conv3x3,
 }
 
 impl ResidualConvBlock {
@@ -82,24 +81,24 @@ impl ResidualConvBlock {
         let mut l = p.pp("layers");
         Ok(Self {
             norm0: group_norm(&mut l, "0", c, 1)?,
-            conv2: conv2d(&mut l, "2", c, hidden, 3, 1)?,
+            conv2: Conv3x3::load(&mut l, "2", c, hidden)?,
             norm3: group_norm(&mut l, "3", hidden, (hidden / 32).max(1))?,
-            conv5: conv2d(&mut l, "5", hidden, c, 3, 1)?,
+            conv5: Conv3x3::load(&mut l, "5", hidden, c)?,
         })
     }
 
     fn forward(&self, x: &Tensor) -> Result<Tensor> {
         let y = self.norm0.forward(x)?.relu()?;
-        let y = conv3x3_replicate(&self.conv2, &y)?;
+        let y = self.conv2.forward_replicate(&y)?;
         let y = self.norm3.forward(&y)?.relu()?;
-        let y = conv3x3_replicate(&self.conv5, &y)?;
+        let y = self.conv5.forward_replicate(&y)?;
         Ok((x + y)?)
     }
 }
 
 struct UpsampleStage {
-    up: ConvTranspose2d,
-    conv: Conv2d,
+    up: ConvTranspose2x2,
+    conv: Conv3x3,
     res: Vec<ResidualConvBlock>,
 }
 
@@ -107,7 +106,7 @@ struct UpsampleStage {
 /// then one output branch per output group.
 pub struct ConvHead {
     stages: Vec<UpsampleStage>,
-    outputs: Vec<(Conv2d, Conv2d)>,
+    outputs: Vec<(Conv3x3, Conv2d)>,
 }
 
 impl ConvHead {
@@ -123,8 +122,8 @@ impl ConvHead {
         for (i, &cout) in cfg.dim_upsample.iter().enumerate() {
             let mut st = s.pp("upsample_blocks").into_pp(i);
             let mut first = st.pp(0);
-            let up = conv_transpose2x2(&mut first, "0", cin + 2, cout)?;
-            let conv = conv2d(&mut first, "1", cout, cout, 3, 1)?;
+            let up = ConvTranspose2x2::load(&mut first, "0", cin + 2, cout)?;
+            let conv = Conv3x3::load(&mut first, "1", cout, cout)?;
             let mut res = Vec::new();
             for r in 0..cfg.num_res_blocks {
                 res.push(ResidualConvBlock::load(&mut st.pp(r + 1), cout)?);
@@ -135,7 +134,7 @@ impl ConvHead {
         let mut outputs = Vec::new();
         for (k, &d) in dim_out.iter().enumerate() {
             let mut o = s.pp("output_block").into_pp(k);
-            let c0 = conv2d(&mut o, "0", cin + 2, cfg.last_conv_channels, 3, 1)?;
+            let c0 = Conv3x3::load(&mut o, "0", cin + 2, cfg.last_conv_channels)?;
             let c2 = conv2d(&mut o, "2", cfg.last_conv_channels, d, 1, 1)?;
             outputs.push((c0, c2));
         }
@@ -174,7 +173,7 @@ impl ConvHead {
             .contiguous()?;
         for (i, st) in self.stages.iter().enumerate() {
             x = st.up.forward(&with_uv(&x)?)?;
-            x = conv3x3_replicate(&st.conv, &x)?;
+            x = st.conv.forward_replicate(&x)?;
             if i == 0 {
                 trace.put(format!("{name}.stage_{i}.upsampler"), || to_views(&x))?;
             }
@@ -186,7 +185,7 @@ impl ConvHead {
         let x = with_uv(&x.upsample_bilinear2d(hh, ww, false)?)?;
         let mut outs = Vec::with_capacity(self.outputs.len());
         for (c0, c2) in &self.outputs {
-            let y = conv3x3_replicate(c0, &x)?.relu()?;
+            let y = c0.forward_replicate(&x)?.relu()?;
             outs.push(c2.forward(&y)?);
         }
         Ok(outs)

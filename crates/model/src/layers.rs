@@ -5,7 +5,7 @@ use crate::error::Result;
 use crate::params::Params;
 use candle_core::{Module, Tensor};
 
-pub use candle_nn::{Conv2d, ConvTranspose2d, GroupNorm, LayerNorm, Linear};
+pub use candle_nn::{Conv2d, GroupNorm, LayerNorm, Linear};
 
 /// LayerNorm eps of the ViTs, decoder blocks and heads.
 pub const LN_EPS: f64 = 1e-6;
@@ -35,7 +35,8 @@ pub fn group_norm(p: &mut Params, name: &str, channels: usize, groups: usize) ->
     Ok(GroupNorm::new(w, b, channels, groups, GN_EPS)?)
 }
 
-/// A Conv2d with bias; `padding` is zero padding (replicate padding is applied by the caller).
+/// A Conv2d with bias and no padding (the 1×1 output convolutions of the conv heads; candle
+/// computes those as one matrix product).
 pub fn conv2d(
     p: &mut Params,
     name: &str,
@@ -52,23 +53,6 @@ pub fn conv2d(
         ..Default::default()
     };
     Ok(Conv2d::new(w, Some(b), cfg))
-}
-
-pub fn conv_transpose2x2(
-    p: &mut Params,
-    name: &str,
-    cin: usize,
-    cout: usize,
-) -> Result<ConvTranspose2d> {
-    let mut s = p.pp(name);
-    // PyTorch stores ConvTranspose2d weights as (in, out, k, k).
-    let w = s.get("weight", &[cin, cout, 2, 2])?;
-    let b = s.get("bias", &[cout])?;
-    let cfg = candle_nn::ConvTranspose2dConfig {
-        stride: 2,
-        ..Default::default()
-    };
-    Ok(ConvTranspose2d::new(w, Some(b), cfg))
 }
 
 /// `fc1 → GELU (erf) → fc2`.
@@ -107,10 +91,135 @@ impl LayerScale {
     }
 }
 
-/// A 14×14 patch embedding (`proj` conv with kernel = stride = patch), flattened row-major to
-/// (B, h·w, C).
+/// Floats of one im2col block of [`Conv3x3`] (64 MiB in f32): a 30-view chunk at full size is
+/// convolved in bands of rows instead of one multi-GB column matrix.
+const COLUMN_BUDGET: usize = 16 << 20;
+
+/// A 3×3 convolution with bias and replicate padding (PyTorch `padding_mode='replicate'`),
+/// computed as one matrix product per block of rows: the nine shifted copies of the padded
+/// input are stacked into (C·9, rows·W) columns in the (c, ky, kx) order of the PyTorch weight.
+/// candle's CPU conv2d gathers its im2col tiles element by element, which made the conv heads
+/// the slowest part of the small networks.
+pub struct Conv3x3 {
+    /// (C_out, C_in·9)
+    weight: Tensor,
+    /// (C_out, 1)
+    bias: Tensor,
+    cin: usize,
+    cout: usize,
+}
+
+impl Conv3x3 {
+    pub fn load(p: &mut Params, name: &str, cin: usize, cout: usize) -> Result<Self> {
+        let mut s = p.pp(name);
+        let w = s.get("weight", &[cout, cin, 3, 3])?;
+        let b = s.get("bias", &[cout])?;
+        Ok(Self {
+            weight: w.reshape((cout, cin * 9))?,
+            bias: b.reshape((cout, 1))?,
+            cin,
+            cout,
+        })
+    }
+
+    /// (B, C_in, H, W) → (B, C_out, H, W), replicate padding of 1 on every side.
+    pub fn forward_replicate(&self, x: &Tensor) -> Result<Tensor> {
+        let (b, c, h, w) = x.dims4()?;
+        if c != self.cin {
+            Err(candle_core::Error::Msg(format!(
+                "conv3x3: {c} input channels, expected {}",
+                self.cin
+            )))?;
+        }
+        let padded = x.pad_with_same(2, 1, 1)?.pad_with_same(3, 1, 1)?;
+        let per_row = 9 * c * w;
+        if b * h * per_row <= COLUMN_BUDGET {
+            return self.rows(&padded, 0, h, w);
+        }
+        let band = (COLUMN_BUDGET / per_row).max(1);
+        let mut views = Vec::with_capacity(b);
+        for v in 0..b {
+            let one = padded.narrow(0, v, 1)?;
+            let mut parts = Vec::with_capacity(h.div_ceil(band));
+            let mut r0 = 0;
+            while r0 < h {
+                let len = band.min(h - r0);
+                parts.push(self.rows(&one, r0, len, w)?);
+                r0 += len;
+            }
+            views.push(Tensor::cat(&parts, 2)?);
+        }
+        Ok(Tensor::cat(&views, 0)?)
+    }
+
+    /// Output rows `r0..r0 + len` of the padded input (B, C, H + 2, W + 2).
+    fn rows(&self, padded: &Tensor, r0: usize, len: usize, w: usize) -> Result<Tensor> {
+        let (b, c, _, _) = padded.dims4()?;
+        let mut taps = Vec::with_capacity(9);
+        for ky in 0..3 {
+            let band = padded.narrow(2, r0 + ky, len)?;
+            for kx in 0..3 {
+                taps.push(band.narrow(3, kx, w)?.contiguous()?.unsqueeze(2)?);
+            }
+        }
+        let cols = Tensor::cat(&taps, 2)?.reshape((b, c * 9, len * w))?;
+        let y = self.weight.broadcast_left(b)?.matmul(&cols)?;
+        Ok(y.broadcast_add(&self.bias)?
+            .reshape((b, self.cout, len, w))?)
+    }
+}
+
+/// A ConvTranspose2d with kernel 2 and stride 2 (no overlap): one matrix product
+/// (C_out·4, C_in) × (C_in, h·w) and an interleave of the four sub-pixel planes. candle's CPU
+/// transposed convolution is a scalar loop.
+pub struct ConvTranspose2x2 {
+    /// (C_out·4, C_in), rows in (o, dy, dx) order
+    weight: Tensor,
+    /// (1, C_out, 1, 1)
+    bias: Tensor,
+    cout: usize,
+}
+
+impl ConvTranspose2x2 {
+    pub fn load(p: &mut Params, name: &str, cin: usize, cout: usize) -> Result<Self> {
+        let mut s = p.pp(name);
+        // PyTorch stores ConvTranspose2d weights as (in, out, k, k).
+        let w = s.get("weight", &[cin, cout, 2, 2])?;
+        let b = s.get("bias", &[cout])?;
+        let weight = w
+            .permute((1, 2, 3, 0))?
+            .contiguous()?
+            .reshape((cout * 4, cin))?;
+        Ok(Self {
+            weight,
+            bias: b.reshape((1, cout, 1, 1))?,
+            cout,
+        })
+    }
+
+    /// (B, C_in, h, w) → (B, C_out, 2h, 2w).
+    pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
+        let (b, c, h, w) = x.dims4()?;
+        let y = self
+            .weight
+            .broadcast_left(b)?
+            .matmul(&x.reshape((b, c, h * w))?)?; // (B, C_out·4, h·w)
+        let y = y
+            .reshape((b, self.cout, 2, 2, h, w))?
+            .permute((0, 1, 4, 2, 5, 3))?
+            .contiguous()?
+            .reshape((b, self.cout, 2 * h, 2 * w))?;
+        Ok(y.broadcast_add(&self.bias)?)
+    }
+}
+
+/// A patch embedding (`proj` conv with kernel = stride = patch), flattened row-major to
+/// (B, h·w, C): the non-overlapping patches are unfolded into rows of (C_in·p·p) and multiplied
+/// by the flattened kernel.
 pub struct PatchEmbed {
-    proj: Conv2d,
+    proj: Linear,
+    in_chans: usize,
+    patch: usize,
 }
 
 impl PatchEmbed {
@@ -121,20 +230,31 @@ impl PatchEmbed {
         dim: usize,
         patch: usize,
     ) -> Result<Self> {
-        let mut s = p.pp(name);
+        let mut s = p.pp(name).into_pp("proj");
+        let w = s.get("weight", &[dim, in_chans, patch, patch])?;
+        let b = s.get("bias", &[dim])?;
         Ok(Self {
-            proj: conv2d(&mut s, "proj", in_chans, dim, patch, patch)?,
+            proj: Linear::new(w.reshape((dim, in_chans * patch * patch))?, Some(b)),
+            in_chans,
+            patch,
         })
     }
 
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        let y = self.proj.forward(x)?; // (B, C, h, w)
-        Ok(y.flatten_from(2)?.transpose(1, 2)?.contiguous()?)
+        let (b, c, hh, ww) = x.dims4()?;
+        let p = self.patch;
+        if c != self.in_chans || hh % p != 0 || ww % p != 0 {
+            Err(candle_core::Error::Msg(format!(
+                "patch embedding: input ({b}, {c}, {hh}, {ww}), expected {} channels and sides that are multiples of {p}",
+                self.in_chans
+            )))?;
+        }
+        let (h, w) = (hh / p, ww / p);
+        let patches = x
+            .reshape((b, c, h, p, w, p))?
+            .permute((0, 2, 4, 1, 3, 5))?
+            .contiguous()?
+            .reshape((b, h * w, c * p * p))?;
+        Ok(self.proj.forward(&patches)?)
     }
-}
-
-/// A 3×3 convolution with replicate padding (PyTorch `padding_mode='replicate'`).
-pub fn conv3x3_replicate(conv: &Conv2d, x: &Tensor) -> Result<Tensor> {
-    let padded = x.pad_with_same(2, 1, 1)?.pad_with_same(3, 1, 1)?;
-    Ok(conv.forward(&padded)?)
 }

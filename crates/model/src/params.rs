@@ -144,6 +144,43 @@ enum Backing {
     Memory(HashMap<String, Tensor>),
 }
 
+/// The key under which training checkpoints (GeoFF3D's among them) keep the state dict.
+const PTH_STATE_DICT_KEY: &str = "model";
+
+/// Open a zip-format PyTorch checkpoint: `{"model": state_dict, ...}` (the state dict under
+/// `model`, other entries such as the epoch or optimiser beside it) or a bare state dict.
+/// Errors are plain reasons; the caller adds the path.
+fn open_pth(path: &Path) -> std::result::Result<candle_core::pickle::PthTensors, String> {
+    use candle_core::pickle::PthTensors;
+    let unreadable = |e: candle_core::Error| {
+        format!(
+            "not a readable zip-format PyTorch checkpoint (truncated or corrupt file, or the \
+             legacy pre-1.6 torch.save format): {e}"
+        )
+    };
+    let pth = match PthTensors::new(path, Some(PTH_STATE_DICT_KEY)) {
+        Ok(p) if !p.tensor_infos().is_empty() => p,
+        // The top-level dict has a `model` entry that holds no tensors: look at the top level.
+        Ok(_) => PthTensors::new(path, None).map_err(unreadable)?,
+        // candle's pickle reader fails with exactly this message when the top-level dict has
+        // no such key, i.e. for a bare state dict; any other failure is a broken file.
+        Err(e)
+            if e.to_string()
+                .contains(&format!("key {PTH_STATE_DICT_KEY} not found")) =>
+        {
+            PthTensors::new(path, None).map_err(unreadable)?
+        }
+        Err(e) => return Err(unreadable(e)),
+    };
+    if pth.tensor_infos().is_empty() {
+        return Err(format!(
+            "no tensors found: the checkpoint is neither a state dict nor a dict with the state \
+             dict under '{PTH_STATE_DICT_KEY}'"
+        ));
+    }
+    Ok(pth)
+}
+
 /// A checkpoint: memory-mapped safetensors, a PyTorch `.pth` (state dict under `model` or
 /// bare), or tensors already in memory.
 pub struct WeightFile {
@@ -166,12 +203,7 @@ impl WeightFile {
             Some("pth" | "pt" | "bin" | "ckpt")
         );
         let (backing, mut entries) = if is_pth {
-            // GeoFF3D stores {"model": state_dict, ...}; other checkpoints are a bare state dict.
-            let pth = match candle_core::pickle::PthTensors::new(path, Some("model")) {
-                Ok(p) if !p.tensor_infos().is_empty() => p,
-                _ => candle_core::pickle::PthTensors::new(path, None)
-                    .map_err(|e| bad(e.to_string()))?,
-            };
+            let pth = open_pth(path).map_err(bad)?;
             let entries = pth
                 .tensor_infos()
                 .values()
