@@ -46,10 +46,10 @@ impl std::str::FromStr for AlignMode {
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
 pub enum IcpInit {
     /// From the identity, independent of the cameras (the reference protocol).
-    #[default]
     Identity,
-    /// From the camera Sim(3), when there is one: needed when the prediction is far from the
-    /// GT frame (ICP is a local refinement).
+    /// From the camera Sim(3), when there is one (the default): ICP is a local refinement and
+    /// needs a start near the GT frame; without matched cameras it starts from the identity.
+    #[default]
     Cameras,
 }
 

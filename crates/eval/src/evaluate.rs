@@ -32,7 +32,7 @@ impl Default for EvalOptions {
             seed: 0,
             max_points: MAX_EVAL_POINTS,
             icp: IcpParams::default(),
-            icp_init: IcpInit::Identity,
+            icp_init: IcpInit::Cameras,
         }
     }
 }
@@ -90,7 +90,7 @@ fn icp_start(init: IcpInit, cam_sim3: Option<Sim3>, notes: &mut Vec<String>) -> 
         (IcpInit::Identity, _) => Sim3::identity(),
         (IcpInit::Cameras, Some(s)) => s,
         (IcpInit::Cameras, None) => {
-            notes.push("ICP asked to start from the camera Sim(3), which is missing: started from the identity".into());
+            notes.push("no matched cameras: the ICP started from the identity".into());
             Sim3::identity()
         }
     }

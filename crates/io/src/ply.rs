@@ -588,7 +588,20 @@ pub fn encode_ply(
     cloud: &PointCloud,
     precision: CoordPrecision,
 ) -> std::result::Result<Vec<u8>, String> {
-    cloud.check_lengths()?;
+    let mut out = Vec::new();
+    encode_ply_into(cloud, precision, &mut out).map_err(|e| e.to_string())?;
+    Ok(out)
+}
+
+/// Stream the PLY encoding of `cloud` into `w` (no copy of the whole file in memory).
+fn encode_ply_into(
+    cloud: &PointCloud,
+    precision: CoordPrecision,
+    w: &mut impl std::io::Write,
+) -> std::io::Result<()> {
+    cloud
+        .check_lengths()
+        .map_err(|m| std::io::Error::new(std::io::ErrorKind::InvalidInput, m))?;
     let coord = match precision {
         CoordPrecision::Float => "float",
         CoordPrecision::Double => "double",
@@ -610,45 +623,42 @@ pub fn encode_ply(
         header.push_str("property float nx\nproperty float ny\nproperty float nz\n");
     }
     header.push_str("end_header\n");
-    let coord_size = if precision == CoordPrecision::Double {
-        8
-    } else {
-        4
-    };
-    let stride = 3 * coord_size
-        + cloud.colors.as_ref().map_or(0, |_| 3)
-        + cloud.confidence.as_ref().map_or(0, |_| 4)
-        + cloud.normals.as_ref().map_or(0, |_| 12);
-    let mut out = Vec::with_capacity(header.len() + stride * cloud.len());
-    out.extend_from_slice(header.as_bytes());
+    w.write_all(header.as_bytes())?;
+    let mut rec = Vec::with_capacity(64);
     for (i, p) in cloud.points.iter().enumerate() {
+        rec.clear();
         for &c in p {
             match precision {
-                CoordPrecision::Float => out.extend_from_slice(&(c as f32).to_le_bytes()),
-                CoordPrecision::Double => out.extend_from_slice(&c.to_le_bytes()),
+                CoordPrecision::Float => rec.extend_from_slice(&(c as f32).to_le_bytes()),
+                CoordPrecision::Double => rec.extend_from_slice(&c.to_le_bytes()),
             }
         }
         if let Some(colors) = &cloud.colors {
-            out.extend_from_slice(&colors[i]);
+            rec.extend_from_slice(&colors[i]);
         }
         if let Some(conf) = &cloud.confidence {
-            out.extend_from_slice(&conf[i].to_le_bytes());
+            rec.extend_from_slice(&conf[i].to_le_bytes());
         }
         if let Some(normals) = &cloud.normals {
             for c in normals[i] {
-                out.extend_from_slice(&c.to_le_bytes());
+                rec.extend_from_slice(&c.to_le_bytes());
             }
         }
+        w.write_all(&rec)?;
     }
-    Ok(out)
+    Ok(())
 }
 
-/// Write a cloud as binary little-endian PLY.
+/// Write a cloud as binary little-endian PLY, streamed through a buffer.
 pub fn write_ply(path: &Path, cloud: &PointCloud, precision: CoordPrecision) -> Result<()> {
-    let bytes = encode_ply(cloud, precision).map_err(|m| IoError::format(path, m))?;
-    let mut file =
-        std::io::BufWriter::new(std::fs::File::create(path).map_err(|e| IoError::io(path, e))?);
-    file.write_all(&bytes)
+    cloud
+        .check_lengths()
+        .map_err(|m| IoError::format(path, m))?;
+    let mut file = std::io::BufWriter::with_capacity(
+        1 << 20,
+        std::fs::File::create(path).map_err(|e| IoError::io(path, e))?,
+    );
+    encode_ply_into(cloud, precision, &mut file)
         .and_then(|_| file.flush())
         .map_err(|e| IoError::io(path, e))
 }

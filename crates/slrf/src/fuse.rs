@@ -59,13 +59,16 @@ impl Hasher for KeyHasher {
 
 type KeyMap = HashMap<u64, u32, BuildHasherDefault<KeyHasher>>;
 
-/// One voxel's state.
+/// One voxel's state, 32 bytes: positions in f32 are exact to < 1 mm within 8 km of the scene
+/// origin (DESIGN.md: point maps are f32 relative to the origin), which keeps large surveys
+/// in memory.
 #[derive(Clone, Copy, Debug)]
 struct Cell {
-    /// Position (best point, or Σ w·p for the mean).
-    p: [f64; 3],
+    /// The best point, or the running weighted mean.
+    p: [f32; 3],
     rgb: [f32; 3],
-    w: f64,
+    /// Sum of the weights (weighted mean).
+    w: f32,
     conf: f32,
 }
 
@@ -126,22 +129,15 @@ impl VoxelGrid {
         let Some(k) = key(&p, self.voxel) else {
             return false;
         };
-        let rgbf = [rgb[0] as f32, rgb[1] as f32, rgb[2] as f32];
-        let w = (conf as f64).max(1e-6);
+        let pf = p.map(|x| x as f32);
+        let rgbf = rgb.map(|c| c as f32);
+        let w = conf.max(1e-6);
         match self.index.get(&k) {
             None => {
                 self.index.insert(k, self.cells.len() as u32);
-                let p0 = match self.keep {
-                    VoxelKeep::MostConfident => p,
-                    VoxelKeep::WeightedMean => [w * p[0], w * p[1], w * p[2]],
-                };
-                let rgb0 = match self.keep {
-                    VoxelKeep::MostConfident => rgbf,
-                    VoxelKeep::WeightedMean => rgbf.map(|c| c * w as f32),
-                };
                 self.cells.push(Cell {
-                    p: p0,
-                    rgb: rgb0,
+                    p: pf,
+                    rgb: rgbf,
                     w,
                     conf,
                 });
@@ -152,7 +148,7 @@ impl VoxelGrid {
                     VoxelKeep::MostConfident => {
                         if conf > c.conf {
                             *c = Cell {
-                                p,
+                                p: pf,
                                 rgb: rgbf,
                                 w,
                                 conf,
@@ -160,11 +156,15 @@ impl VoxelGrid {
                         }
                     }
                     VoxelKeep::WeightedMean => {
+                        // Running mean in f64: p ← p + w/(W + w)·(x − p).
+                        let total = c.w as f64 + w as f64;
+                        let f = w as f64 / total;
                         for k in 0..3 {
-                            c.p[k] += w * p[k];
-                            c.rgb[k] += rgbf[k] * w as f32;
+                            c.p[k] = (c.p[k] as f64 + f * (p[k] - c.p[k] as f64)) as f32;
+                            c.rgb[k] =
+                                (c.rgb[k] as f64 + f * (rgbf[k] as f64 - c.rgb[k] as f64)) as f32;
                         }
-                        c.w += w;
+                        c.w = total as f32;
                         c.conf = c.conf.max(conf);
                     }
                 }
@@ -175,17 +175,15 @@ impl VoxelGrid {
 
     /// The fused cloud, one point per occupied voxel in first-touched order.
     pub fn into_cloud(self) -> PointCloud {
-        let n = self.cells.len();
+        let VoxelGrid { index, cells, .. } = self;
+        drop(index);
+        let n = cells.len();
         let mut points = Vec::with_capacity(n);
         let mut colors = Vec::with_capacity(n);
         let mut confidence = Vec::with_capacity(n);
-        for c in self.cells {
-            let (p, rgb) = match self.keep {
-                VoxelKeep::MostConfident => (c.p, c.rgb),
-                VoxelKeep::WeightedMean => (c.p.map(|x| x / c.w), c.rgb.map(|x| x / c.w as f32)),
-            };
-            points.push(p);
-            colors.push(rgb.map(|x| x.round().clamp(0.0, 255.0) as u8));
+        for c in cells {
+            points.push(c.p.map(|x| x as f64));
+            colors.push(c.rgb.map(|x| x.round().clamp(0.0, 255.0) as u8));
             confidence.push(c.conf);
         }
         PointCloud {
@@ -210,7 +208,10 @@ mod tests {
         g.add([-0.01, 0.0, 0.0], [40, 40, 40], 0.1); // next voxel (floor)
         assert_eq!(g.len(), 2);
         let c = g.into_cloud();
-        assert_eq!(c.points[0], [0.02, 0.03, 0.04]);
+        assert_eq!(
+            c.points[0],
+            [0.02f32 as f64, 0.03f32 as f64, 0.04f32 as f64]
+        );
         assert_eq!(c.colors.as_ref().unwrap()[0], [20, 20, 20]);
         assert_eq!(c.confidence.as_ref().unwrap()[1], 0.1);
     }
@@ -224,7 +225,7 @@ mod tests {
         assert!(!g.add([f64::NAN, 0.0, 0.0], [0, 0, 0], 1.0));
         let c = g.into_cloud();
         assert_eq!(c.len(), 1);
-        assert!((c.points[0][0] - 0.65).abs() < 1e-12);
+        assert!((c.points[0][0] - 0.65).abs() < 1e-6);
         assert_eq!(c.colors.unwrap()[0], [191, 191, 191]);
     }
 

@@ -8,6 +8,10 @@ use std::time::Instant;
 
 #[derive(Subcommand, Debug)]
 pub enum BenchCommand {
+    /// The paper's SLRF ablation on simulated block and corridor scenes (markdown table).
+    Ablation(crate::commands::bench_slrf::AblationArgs),
+    /// The whole pipeline on a large simulated survey: time per stage and peak RSS.
+    Scale(crate::commands::bench_slrf::ScaleArgs),
     /// Time the planner (footprints, tree, seams, order) on synthetic lawnmower grids.
     Plan {
         /// View counts to plan, comma-separated.
@@ -24,6 +28,8 @@ pub enum BenchCommand {
 
 pub fn run(cmd: BenchCommand) -> Result<()> {
     match cmd {
+        BenchCommand::Ablation(a) => crate::commands::bench_slrf::ablation(a),
+        BenchCommand::Scale(a) => crate::commands::bench_slrf::scale(a),
         BenchCommand::Plan {
             views,
             repeat,

@@ -48,6 +48,18 @@ pub struct DemoArgs {
     pub images: PathBuf,
 }
 
+/// The planner's defaults (as `geoff3d plan` without flags).
+pub fn default_plan_options() -> PlanOptions {
+    PlanOptions {
+        max_views: 30,
+        footprints: FootprintArg::PriorPlane,
+        pipeline: PipelineArg::Hierarchical,
+        ground_height: None,
+        min_chunk_size: 8,
+        origin: None,
+    }
+}
+
 fn prepare(out: &Path) -> Result<()> {
     if out.exists() {
         let is_demo = out.join(MARKER).is_file();
@@ -124,14 +136,7 @@ pub fn run(args: DemoArgs) -> Result<()> {
         scene_dir.display()
     );
 
-    let plan_opts = PlanOptions {
-        max_views: 30,
-        footprints: FootprintArg::PriorPlane,
-        pipeline: PipelineArg::Hierarchical,
-        ground_height: None,
-        min_chunk_size: 8,
-        origin: None,
-    };
+    let plan_opts = default_plan_options();
     let run_opts = RunOptions {
         predictor: "simulated:anchored".into(),
         weights: None,

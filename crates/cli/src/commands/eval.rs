@@ -37,9 +37,9 @@ pub struct EvalArgs {
     /// Alignment before scoring: paper (camera Sim(3) + point ICP), none, cameras.
     #[arg(long, default_value = "paper")]
     pub align: AlignMode,
-    /// Start of the point ICP of `--align paper`: identity (the reference protocol) or the
-    /// camera Sim(3) (for predictions far from the GT frame).
-    #[arg(long, default_value = "identity")]
+    /// Start of the point ICP of `--align paper`: the camera Sim(3) (default; the identity
+    /// when no cameras match) or the identity (the reference implementation's start).
+    #[arg(long, default_value = "cameras")]
     pub icp_init: IcpInit,
     /// Where to write the metrics (default: OUTDIR/metrics.json, or ./metrics.json).
     #[arg(long)]

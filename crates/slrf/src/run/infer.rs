@@ -20,6 +20,7 @@ use geoff3d_io::chunk_artifact::{
 };
 use geoff3d_io::rgb::read_rgb_at;
 use geoff3d_io::Scene;
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 use std::time::Instant;
@@ -239,7 +240,7 @@ impl InferContext<'_> {
                 Ok(p) => {
                     let views: Option<Vec<ArtifactView>> = p
                         .views
-                        .iter()
+                        .par_iter()
                         .zip(&input.views)
                         .map(|(vp, cv)| {
                             norm.denormalise(vp).filter(|a| {
@@ -260,7 +261,7 @@ impl InferContext<'_> {
 
 fn median_gsd(views: &[ArtifactView]) -> Option<f64> {
     let per_view: Vec<f64> = views
-        .iter()
+        .par_iter()
         .filter_map(|v| {
             let d: Vec<f64> = v
                 .depth
@@ -452,24 +453,28 @@ fn update_cache_and_intrinsics(
 ) {
     if let Some(cache) = state.cache.as_mut() {
         let s = r.leaf.transform.s as f32;
-        for (m, v) in a.meta.views.iter().zip(&a.views) {
-            let keep = confidence_mask(&v.depth, &v.confidence, drop);
-            let data = v
-                .depth
-                .data
-                .iter()
-                .zip(&keep)
-                .map(|(&z, &k)| if k { z * s } else { 0.0 })
-                .collect();
-            cache.offer(
-                m.scene_index,
+        // Masks in parallel, cache updates in view order (core/seam precedence is ordered).
+        let maps: Vec<Map2> = a
+            .views
+            .par_iter()
+            .map(|v| {
+                let keep = confidence_mask(&v.depth, &v.confidence, drop);
+                let data = v
+                    .depth
+                    .data
+                    .iter()
+                    .zip(&keep)
+                    .map(|(&z, &k)| if k { z * s } else { 0.0 })
+                    .collect();
                 Map2 {
                     width: v.depth.width,
                     height: v.depth.height,
                     data,
-                },
-                m.is_core,
-            );
+                }
+            })
+            .collect();
+        for (m, map) in a.meta.views.iter().zip(maps) {
+            cache.offer(m.scene_index, map, m.is_core);
         }
     }
     if state.policy == IntrinsicsPolicy::Bootstrap && state.bootstrap_k.is_none() {

@@ -1,0 +1,335 @@
+//! SLRF benchmarks on simulated scenes: the paper's ablation (`geoff3d bench ablation`) and
+//! the whole pipeline at scale (`geoff3d bench scale`). They print markdown tables; every
+//! number is measured in the run that prints it.
+
+use crate::commands::demo::default_plan_options;
+use crate::commands::eval::run_input;
+use crate::commands::plan::PipelineArg;
+use crate::commands::reconstruct::{reconstruct_scene, AlignArg, KeepArg, PerturbArg, RunOptions};
+use crate::commands::synth::generate_with_progress;
+use anyhow::{bail, Context, Result};
+use clap::Args;
+use geoff3d_core::stats::{mean, quantile};
+use geoff3d_eval::evaluate::{evaluate, EvalOptions};
+use geoff3d_slrf::run::OutputMode;
+use geoff3d_synth::{Preset, SynthOptions};
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+#[derive(Args, Debug)]
+pub struct AblationArgs {
+    /// Scene presets, comma-separated.
+    #[arg(long, value_delimiter = ',', default_value = "block,corridor")]
+    pub scenes: Vec<String>,
+    /// Seeds (scene, priors perturbation and predictor), comma-separated; at least 3.
+    #[arg(long, value_delimiter = ',', default_value = "0,1,2")]
+    pub seeds: Vec<u64>,
+    /// Views of the block scenes.
+    #[arg(long, default_value_t = 160)]
+    pub block_views: usize,
+    /// Views of the corridor scenes.
+    #[arg(long, default_value_t = 240)]
+    pub corridor_views: usize,
+    #[arg(long, default_value_t = 320)]
+    pub width: u32,
+    #[arg(long, default_value_t = 240)]
+    pub height: u32,
+    /// Working directory for the scenes and runs [default: a temporary directory].
+    #[arg(long)]
+    pub work: Option<PathBuf>,
+    /// Also write the table here.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+}
+
+/// One ablation variant.
+struct Variant {
+    name: &'static str,
+    pipeline: PipelineArg,
+    align: AlignArg,
+    propagation: bool,
+}
+
+const VARIANTS: [Variant; 6] = [
+    Variant {
+        name: "(a) temporal + Sim(3)",
+        pipeline: PipelineArg::Temporal,
+        align: AlignArg::Sim3,
+        propagation: false,
+    },
+    Variant {
+        name: "(b) hierarchical + Sim(3)",
+        pipeline: PipelineArg::Hierarchical,
+        align: AlignArg::Sim3,
+        propagation: false,
+    },
+    Variant {
+        name: "(c) + GA-Sim/GA-Rigid",
+        pipeline: PipelineArg::Hierarchical,
+        align: AlignArg::Ga,
+        propagation: false,
+    },
+    Variant {
+        name: "(d) Sim(3) + propagation",
+        pipeline: PipelineArg::Hierarchical,
+        align: AlignArg::Sim3,
+        propagation: true,
+    },
+    Variant {
+        name: "full (GA + propagation)",
+        pipeline: PipelineArg::Hierarchical,
+        align: AlignArg::Ga,
+        propagation: true,
+    },
+    Variant {
+        name: "full, no alignment",
+        pipeline: PipelineArg::Hierarchical,
+        align: AlignArg::None,
+        propagation: true,
+    },
+];
+
+const METRICS: [(&str, &str); 7] = [
+    ("chamfer_l1", "CD (m)"),
+    ("ate_rmse", "ATE (m)"),
+    ("seam_3d", "S_3D (m)"),
+    ("seam_z", "S_z (m)"),
+    ("gde_mean_deg", "GDE (°)"),
+    ("fscore_1", "F@1"),
+    ("fscore_5", "F@5"),
+];
+
+fn run_options(seed: u64, align: AlignArg, propagation: bool) -> RunOptions {
+    RunOptions {
+        predictor: "simulated:anchored".into(),
+        weights: None,
+        model_config: None,
+        device: "cpu".into(),
+        align,
+        edge_align: None,
+        no_propagation: !propagation,
+        seed,
+        perturb: Some(PerturbArg::Paper),
+        voxel: "auto".into(),
+        voxel_keep: KeepArg::MostConfident,
+        max_points: None,
+        max_side: 518,
+    }
+}
+
+fn synth_scene(preset: Preset, seed: u64, views: usize, w: u32, h: u32, dir: &Path) -> Result<()> {
+    let mut o = SynthOptions::new(preset, seed);
+    o.views = Some(views);
+    o.width = w;
+    o.height = h;
+    generate_with_progress(&o, dir)?;
+    Ok(())
+}
+
+/// The given working directory, or a temporary one (kept alive by the returned guard).
+fn work_dir(arg: &Option<PathBuf>) -> Result<(PathBuf, Option<tempfile::TempDir>)> {
+    match arg {
+        Some(w) => Ok((w.clone(), None)),
+        None => {
+            let tmp = tempfile::tempdir()?;
+            Ok((tmp.path().to_path_buf(), Some(tmp)))
+        }
+    }
+}
+
+fn cell(values: &[f64]) -> String {
+    let finite: Vec<f64> = values.iter().copied().filter(|v| v.is_finite()).collect();
+    match mean(&finite) {
+        None => "—".into(),
+        Some(m) => {
+            let sd = if finite.len() > 1 {
+                (finite.iter().map(|v| (v - m).powi(2)).sum::<f64>() / (finite.len() - 1) as f64)
+                    .sqrt()
+            } else {
+                0.0
+            };
+            format!("{m:.3} ± {sd:.3}")
+        }
+    }
+}
+
+pub fn ablation(args: AblationArgs) -> Result<()> {
+    if args.seeds.len() < 3 {
+        bail!(
+            "the ablation needs at least 3 seeds (got {})",
+            args.seeds.len()
+        );
+    }
+    let (work, _tmp) = work_dir(&args.work)?;
+    let started = Instant::now();
+    let mut text = String::new();
+    text.push_str(&format!(
+        "SLRF ablation on SIMULATED scenes (simulated:anchored predictor, priors perturbed as in the paper, voxel auto, eval --align paper); mean ± sd over seeds {:?}\n\n",
+        args.seeds
+    ));
+    for preset_name in &args.scenes {
+        let preset = Preset::parse(preset_name)?;
+        let views = match preset {
+            Preset::Block => args.block_views,
+            Preset::Corridor => args.corridor_views,
+        };
+        // results[variant][metric] = values over seeds
+        let mut results = vec![vec![Vec::new(); METRICS.len()]; VARIANTS.len()];
+        for &seed in &args.seeds {
+            let scene = work.join(format!("{}_s{seed}", preset.name()));
+            if !scene.join("scene.json").is_file() {
+                synth_scene(preset, seed, views, args.width, args.height, &scene)?;
+            }
+            for (vi, v) in VARIANTS.iter().enumerate() {
+                let out = work.join(format!("{}_s{seed}_v{vi}", preset.name()));
+                let mut plan = default_plan_options();
+                plan.pipeline = v.pipeline;
+                let run = run_options(seed, v.align, v.propagation);
+                reconstruct_scene(&scene, &out, &plan, &run, OutputMode::Force)
+                    .with_context(|| format!("{} seed {seed}: {}", preset.name(), v.name))?;
+                let opts = EvalOptions {
+                    seed,
+                    ..Default::default()
+                };
+                let m = evaluate(run_input(&out, &scene, &opts)?, &opts)?;
+                for (mi, (key, _)) in METRICS.iter().enumerate() {
+                    results[vi][mi].push(m.get(key).unwrap_or(f64::NAN));
+                }
+                eprintln!(
+                    "{} seed {seed}: {} done ({:.0} s)",
+                    preset.name(),
+                    v.name,
+                    started.elapsed().as_secs_f64()
+                );
+            }
+        }
+        text.push_str(&format!(
+            "### {} ({views} views, {}×{})\n\n",
+            preset.name(),
+            args.width,
+            args.height
+        ));
+        text.push_str("| variant |");
+        for (_, label) in METRICS {
+            text.push_str(&format!(" {label} |"));
+        }
+        text.push_str("\n|---|");
+        text.push_str(&"---:|".repeat(METRICS.len()));
+        text.push('\n');
+        for (v, per_metric) in VARIANTS.iter().zip(&results) {
+            text.push_str(&format!("| {} |", v.name));
+            for values in per_metric {
+                text.push_str(&format!(" {} |", cell(values)));
+            }
+            text.push('\n');
+        }
+        text.push('\n');
+    }
+    text.push_str(&format!(
+        "total time {:.0} s\n",
+        started.elapsed().as_secs_f64()
+    ));
+    print!("{text}");
+    if let Some(out) = &args.out {
+        std::fs::write(out, &text).with_context(|| format!("writing {}", out.display()))?;
+    }
+    Ok(())
+}
+
+#[derive(Args, Debug)]
+pub struct ScaleArgs {
+    /// Views of the simulated block survey.
+    #[arg(long, default_value_t = 2000)]
+    pub views: usize,
+    #[arg(long, default_value_t = 518)]
+    pub width: u32,
+    #[arg(long, default_value_t = 392)]
+    pub height: u32,
+    /// Voxel of the fusion (m or `auto`).
+    #[arg(long, default_value = "auto")]
+    pub voxel: String,
+    /// Working directory (scene and run; several GB at the defaults) [default: temporary].
+    #[arg(long)]
+    pub work: Option<PathBuf>,
+}
+
+/// Generate the scene here, then reconstruct it in a child process so that its peak RSS is
+/// the pipeline's alone; print the per-stage times from its report.
+pub fn scale(args: ScaleArgs) -> Result<()> {
+    let (work, _tmp) = work_dir(&args.work)?;
+    let scene = work.join("scene");
+    if !scene.join("scene.json").is_file() {
+        let t = Instant::now();
+        synth_scene(
+            Preset::Block,
+            0,
+            args.views,
+            args.width,
+            args.height,
+            &scene,
+        )?;
+        eprintln!(
+            "scene generated in {:.0} s (not part of the pipeline)",
+            t.elapsed().as_secs_f64()
+        );
+    }
+    let out = work.join("run");
+    let exe = std::env::current_exe()?;
+    let t = Instant::now();
+    let status = std::process::Command::new(exe)
+        .arg("reconstruct")
+        .arg(&scene)
+        .arg("--out")
+        .arg(&out)
+        .args(["--force", "--perturb", "paper", "--voxel", &args.voxel])
+        .status()?;
+    let wall = t.elapsed().as_secs_f64();
+    if !status.success() {
+        bail!("reconstruct failed ({status})");
+    }
+    let r: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("report.json"))?)?;
+    let t = &r["timings_s"];
+    let f = |k: &str| t[k].as_f64().unwrap_or(f64::NAN);
+    let before: Vec<(String, f64)> =
+        serde_json::from_value(t["before"].clone()).unwrap_or_default();
+    let total = wall;
+    let predictor = f("predictor");
+    println!("Whole pipeline on a SIMULATED block survey: {} views at {}×{}, simulated:anchored predictor, voxel {}", args.views, args.width, args.height, args.voxel);
+    println!();
+    println!("| stage | seconds | share |");
+    println!("|---|---:|---:|");
+    let row = |name: &str, s: f64| println!("| {name} | {s:.1} | {:.1}% |", 100.0 * s / total);
+    for (name, s) in &before {
+        row(name, *s);
+    }
+    row("inference: predictor calls", predictor);
+    row(
+        "inference: priors, depth cache, leaf anchoring",
+        f("inference") - predictor - f("chunk_io"),
+    );
+    row("inference: chunk artifact I/O", f("chunk_io"));
+    row("post-alignment + global alignment", f("alignment"));
+    row("fusion", f("fusion"));
+    row("export (PLY, LAZ, cameras, COLMAP)", f("export"));
+    row("process wall time", total);
+    let non_predictor = total - predictor;
+    println!();
+    println!(
+        "everything except the predictor: {non_predictor:.1} s ({:.1}% of the wall time); peak RSS {:.2} GiB; {} chunks, {} fused points",
+        100.0 * non_predictor / total,
+        r["peak_rss_bytes"].as_f64().unwrap_or(f64::NAN) / (1u64 << 30) as f64,
+        r["counts"]["chunks"],
+        r["counts"]["points"]
+    );
+    let per_chunk: Vec<f64> = r["chunks"]
+        .as_array()
+        .map(|c| c.len())
+        .into_iter()
+        .map(|n| predictor / n.max(1) as f64)
+        .collect();
+    if let Some(p) = quantile(&per_chunk, 0.5) {
+        println!("predictor time per chunk: {p:.2} s");
+    }
+    Ok(())
+}
