@@ -14,6 +14,10 @@
 //!   default 224×224; here H = 392, W = 518);
 //! * `attn_global_30x518x392`: one global decoder attention of that chunk (16 heads of 64,
 //!   30·(37·28 + 5) = 31,230 keys) on a sample of 2,048 query rows, extrapolated to all rows.
+//!
+//! `gemm_<M>x<K>x<N>` times one linear layer (M tokens, K → N features, weights stored
+//! (N, K) as in the checkpoints) as the networks run it, for the machine comparison with
+//! `scripts/gemm_peer.py` (the same products in numpy's BLAS).
 
 use candle_core::{Device, Tensor};
 use geoff3d_model::attention::attention;
@@ -80,6 +84,29 @@ fn global_attention_case() {
     );
 }
 
+/// One linear layer, (M, K) · (N, K)ᵀ, median of 7 runs after a warm-up.
+fn linear_case(m: usize, k: usize, n: usize) {
+    use candle_core::Module;
+    let x = Tensor::from_vec(uniform(m * k), (1, m, k), &Device::Cpu).expect("x");
+    let w = Tensor::from_vec(uniform(n * k), (n, k), &Device::Cpu).expect("w");
+    let layer = candle_nn::Linear::new(w, None);
+    layer.forward(&x).expect("linear");
+    let mut times: Vec<f64> = (0..7)
+        .map(|_| {
+            let t = Instant::now();
+            layer.forward(&x).expect("linear");
+            t.elapsed().as_secs_f64()
+        })
+        .collect();
+    times.sort_by(|a, b| a.total_cmp(b));
+    let median = times[3];
+    println!(
+        "| gemm_{m}x{k}x{n} | median {:.2} ms | {:.1} GFLOP/s |",
+        median * 1e3,
+        2.0 * (m * k * n) as f64 / median / 1e9
+    );
+}
+
 /// The priors of the reference priors row: f = 0.9·W at the centre, 5° rotations, 0.5-unit
 /// steps along x, depths in [2, 3], all masks on.
 fn with_priors(mut inp: Inputs, n: usize, (hh, ww): (usize, usize)) -> Inputs {
@@ -126,6 +153,15 @@ fn main() {
     let case = std::env::args().nth(1).unwrap_or_else(|| "pi3_tiny".into());
     if case == "attn_global_30x518x392" {
         global_attention_case();
+        return;
+    }
+    if let Some(dims) = case.strip_prefix("gemm_") {
+        let d: Vec<usize> = dims
+            .split('x')
+            .map(|v| v.parse().expect("gemm_MxKxN"))
+            .collect();
+        assert_eq!(d.len(), 3, "gemm_MxKxN");
+        linear_case(d[0], d[1], d[2]);
         return;
     }
     let t0 = Instant::now();
