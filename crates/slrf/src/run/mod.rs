@@ -368,6 +368,48 @@ fn voxel_size(s: &FusionSettings, outcomes: &[ChunkOutcome], notes: &mut Vec<Str
 /// A point offered to the voxel grid: position, colour, confidence.
 type FusedPoint = ([f64; 3], [u8; 3], f32);
 
+/// The confident core-view points of chunk `k` in the scene frame (transform `t`), per core
+/// view, with a flag for views whose image could not be read (their points are grey).
+fn chunk_points(
+    req: &RunRequest,
+    store: &ChunkStore,
+    k: usize,
+    t: &Sim3,
+) -> Result<Vec<(Vec<FusedPoint>, bool)>, SlrfError> {
+    let s = req.settings;
+    let c = &req.plan.chunks[k];
+    let views = store.views(k).map_err(SlrfError::Run)?;
+    let core: Vec<(usize, usize)> = c
+        .all_views()
+        .into_iter()
+        .enumerate()
+        .filter(|(_, i)| c.core_views.contains(i))
+        .collect();
+    Ok(core
+        .par_iter()
+        .map(|&(pos, i)| {
+            let v = &views[pos];
+            let keep = confidence_mask(&v.depth, &v.confidence, s.confidence_drop);
+            let rgb = req.scene.views[i]
+                .image_path
+                .as_ref()
+                .and_then(|p| read_rgb_at(p, v.depth.width, v.depth.height).ok());
+            let pts = unproject_depth(&v.c2w, &v.pixel_rays(), &v.depth, Some(&keep), 1)
+                .into_iter()
+                .map(|(pix, p)| {
+                    let q = t.apply(&p);
+                    let colour = rgb.as_ref().map_or([160, 160, 160], |im| {
+                        let o = 3 * pix;
+                        [im.data[o], im.data[o + 1], im.data[o + 2]]
+                    });
+                    ([q.x, q.y, q.z], colour, v.confidence.data[pix])
+                })
+                .collect();
+            (pts, rgb.is_none())
+        })
+        .collect())
+}
+
 /// Stream the confident core-view points of every chunk into the voxel grid.
 fn fuse_chunks(
     req: &RunRequest,
@@ -380,48 +422,34 @@ fn fuse_chunks(
     let voxel = voxel_size(&s.fusion, outcomes, notes);
     let mut grid = VoxelGrid::new(voxel, s.fusion.keep);
     let mut missing_images = 0usize;
-    for (k, c) in req.plan.chunks.iter().enumerate() {
-        if outcomes[k].status == ChunkStatus::Failed {
-            continue;
-        }
-        let views = store.views(k).map_err(SlrfError::Run)?;
-        let core: Vec<(usize, usize)> = c
-            .all_views()
-            .into_iter()
-            .enumerate()
-            .filter(|(_, i)| c.core_views.contains(i))
-            .collect();
-        let per_view: Vec<(Vec<FusedPoint>, bool)> = core
-            .par_iter()
-            .map(|&(pos, i)| {
-                let v = &views[pos];
-                let keep = confidence_mask(&v.depth, &v.confidence, s.confidence_drop);
-                let rgb = req.scene.views[i]
-                    .image_path
-                    .as_ref()
-                    .and_then(|p| read_rgb_at(p, v.depth.width, v.depth.height).ok());
-                let t = &transforms[k];
-                let pts = unproject_depth(&v.c2w, &v.pixel_rays(), &v.depth, Some(&keep), 1)
-                    .into_iter()
-                    .map(|(pix, p)| {
-                        let q = t.apply(&p);
-                        let colour = rgb.as_ref().map_or([160, 160, 160], |im| {
-                            let o = 3 * pix;
-                            [im.data[o], im.data[o + 1], im.data[o + 2]]
-                        });
-                        ([q.x, q.y, q.z], colour, v.confidence.data[pix])
-                    })
-                    .collect();
-                (pts, rgb.is_none())
-            })
-            .collect();
-        for (pts, no_image) in per_view {
-            missing_images += no_image as usize;
-            for (p, c, conf) in pts {
-                grid.add(p, c, conf);
+    // Two stages overlap: a producer thread reads each chunk's artifact and images and
+    // unprojects its points (parallel), while this thread adds the previous chunk's points to
+    // the grid (sequential, in chunk order, so the output does not depend on timing). At most
+    // two chunks of points are in memory.
+    std::thread::scope(|scope| -> Result<(), SlrfError> {
+        let (tx, rx) = std::sync::mpsc::sync_channel(1);
+        scope.spawn(move || {
+            for k in 0..req.plan.chunks.len() {
+                if outcomes[k].status == ChunkStatus::Failed {
+                    continue;
+                }
+                let points = chunk_points(req, store, k, &transforms[k]);
+                let failed = points.is_err();
+                if tx.send(points).is_err() || failed {
+                    break;
+                }
+            }
+        });
+        for points in rx {
+            for (pts, no_image) in points? {
+                missing_images += no_image as usize;
+                for (p, c, conf) in pts {
+                    grid.add(p, c, conf);
+                }
             }
         }
-    }
+        Ok(())
+    })?;
     if missing_images > 0 {
         notes.push(format!(
             "{missing_images} core views had no readable image: their points are grey"
