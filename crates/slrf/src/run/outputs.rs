@@ -131,17 +131,31 @@ pub fn write_outputs(
 ) -> Result<Written, SlrfError> {
     let out = req.out;
     let mut files = Vec::new();
-    write_ply(&out.join("points.ply"), cloud, CoordPrecision::Float)?;
+    // The PLY (mostly encoding and disk bandwidth) is written on its own thread while the
+    // LAZ is compressed here; both only read the cloud.
+    let (ply, laz) = std::thread::scope(|scope| {
+        let ply = scope.spawn(|| write_ply(&out.join("points.ply"), cloud, CoordPrecision::Float));
+        let laz = match req.scene.frame.origin() {
+            Some(origin) if !cloud.is_empty() => {
+                geoff3d_io::las::write_las_utm(&out.join("points.laz"), cloud, origin).map(Some)
+            }
+            _ => Ok(None),
+        };
+        (
+            ply.join().unwrap_or_else(|e| std::panic::resume_unwind(e)),
+            laz,
+        )
+    });
+    ply?;
     files.push("points.ply".to_string());
     let mut laz_epsg = None;
-    match req.scene.frame.origin() {
-        Some(origin) if !cloud.is_empty() => {
-            let zone = geoff3d_io::las::write_las_utm(&out.join("points.laz"), cloud, origin)?;
+    match (req.scene.frame.origin(), laz?) {
+        (_, Some(zone)) => {
             laz_epsg = Some(zone.epsg());
             files.push("points.laz".into());
         }
-        Some(_) => notes.push("points.laz not written: the fused cloud is empty".into()),
-        None => notes
+        (Some(_), None) => notes.push("points.laz not written: the fused cloud is empty".into()),
+        (None, None) => notes
             .push("points.laz not written: the scene frame is local (no geodetic origin)".into()),
     }
     let cams = final_cameras(req, outcomes, store, transforms)?;
