@@ -1,6 +1,10 @@
 //! `geoff3d eval` end to end on small files: both command-line forms, the JSON it writes and
 //! its errors on bad input.
 
+mod common;
+
+use common::*;
+
 use geoff3d_core::rotation::c2w_from_yaw_pitch_roll_deg;
 use geoff3d_core::{Pinhole, Se3, Vec3};
 use geoff3d_io::cameras_json::{write_cameras_json, CameraRecord, CamerasJson};
@@ -8,11 +12,6 @@ use geoff3d_io::cams::write_cam;
 use geoff3d_io::ply::{write_ply, CoordPrecision, PointCloud};
 use geoff3d_io::scene::Frame;
 use std::path::Path;
-use std::process::Command;
-
-fn geoff3d() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_geoff3d"))
-}
 
 fn surface(n: usize, dz: f64) -> PointCloud {
     PointCloud::from_points(
@@ -88,11 +87,7 @@ fn outdir_form_writes_flat_numeric_metrics() {
         .arg(dir.path().join("scene"))
         .output()
         .unwrap();
-    assert!(
-        st.status.success(),
-        "{}",
-        String::from_utf8_lossy(&st.stderr)
-    );
+    ok(&st);
     assert!(String::from_utf8_lossy(&st.stdout).contains("accuracy_mean"));
     let m = metrics(&dir.path().join("run/metrics.json"));
     // Same grid 0.2 m higher: every distance is at most 0.2 m.
@@ -131,11 +126,7 @@ fn explicit_form_with_paper_alignment_removes_the_offset() {
         .arg(&out)
         .output()
         .unwrap();
-    assert!(
-        st.status.success(),
-        "{}",
-        String::from_utf8_lossy(&st.stderr)
-    );
+    ok(&st);
     let m = metrics(&out);
     assert_eq!(m["align_mode"], "paper");
     assert!(

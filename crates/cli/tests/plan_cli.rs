@@ -1,16 +1,12 @@
 //! `geoff3d plan` as a user runs it.
 
-use std::path::Path;
-use std::process::Command;
+mod common;
 
-fn geoff3d() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_geoff3d"))
-}
+use common::*;
 
 #[test]
 fn plans_the_real_survey_and_writes_json_and_plot() {
-    let images =
-        Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/mirafiori/images");
+    let images = shared().join("data/mirafiori/images");
     let dir = tempfile::tempdir().unwrap();
     let (json, png) = (dir.path().join("plan.json"), dir.path().join("plan.png"));
     let out = geoff3d()
@@ -23,11 +19,7 @@ fn plans_the_real_survey_and_writes_json_and_plot() {
         .output()
         .unwrap();
     let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(
-        out.status.success(),
-        "{stdout}\n{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    ok(&out);
     assert!(stdout.contains("33 used, 0 excluded"), "{stdout}");
     assert!(stdout.contains("XmpCalibration 33"), "{stdout}");
     assert!(stdout.contains("33 nadir"), "{stdout}");
@@ -58,8 +50,7 @@ fn plans_the_real_survey_and_writes_json_and_plot() {
 
 #[test]
 fn temporal_pipeline_from_the_command_line() {
-    let images =
-        Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/mirafiori/images");
+    let images = shared().join("data/mirafiori/images");
     let dir = tempfile::tempdir().unwrap();
     let json = dir.path().join("plan.json");
     let out = geoff3d()
@@ -69,11 +60,7 @@ fn temporal_pipeline_from_the_command_line() {
         .arg(&json)
         .output()
         .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    ok(&out);
     let plan: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     assert_eq!(plan["pipeline"], "temporal");

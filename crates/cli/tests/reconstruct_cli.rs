@@ -1,27 +1,13 @@
 //! `geoff3d reconstruct` and `geoff3d demo` as a user runs them: outputs, misuse, a run
 //! killed with SIGKILL and resumed, the network path with the tiny fixture weights.
 
-use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+mod common;
+
+use common::*;
+
+use std::path::Path;
+use std::process::Output;
 use std::time::{Duration, Instant};
-
-fn geoff3d() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_geoff3d"))
-}
-
-fn shared() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared")
-}
-
-fn ok(out: &Output) -> String {
-    let stdout = String::from_utf8_lossy(&out.stdout).to_string();
-    assert!(
-        out.status.success(),
-        "{stdout}\n{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    stdout
-}
 
 fn synth(dir: &Path, views: usize, w: u32, h: u32) {
     ok(&geoff3d()

@@ -1,10 +1,8 @@
 //! `geoff3d synth` writes a complete simulated scene and refuses bad options with a message.
 
-use std::process::Command;
+mod common;
 
-fn geoff3d() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_geoff3d"))
-}
+use common::*;
 
 #[test]
 fn synth_writes_a_labelled_scene() {
@@ -18,11 +16,7 @@ fn synth_writes_a_labelled_scene() {
         .arg(&out)
         .output()
         .unwrap();
-    assert!(
-        status.status.success(),
-        "{}",
-        String::from_utf8_lossy(&status.stderr)
-    );
+    ok(&status);
     for stem in ["00000", "00001", "00002"] {
         assert!(out.join("images").join(format!("{stem}.png")).is_file());
         assert!(out.join("cams").join(format!("{stem}.txt")).is_file());

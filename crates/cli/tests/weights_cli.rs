@@ -1,17 +1,13 @@
 //! `geoff3d weights inspect` and `geoff3d weights run` on the tiny parity fixtures.
 
+mod common;
+
+use common::*;
+
 use std::path::PathBuf;
-use std::process::Command;
 
 fn fixtures() -> PathBuf {
-    PathBuf::from(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../../../shared/fixtures/model"
-    ))
-}
-
-fn geoff3d() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_geoff3d"))
+    shared().join("fixtures/model")
 }
 
 #[test]
@@ -24,11 +20,7 @@ fn inspect_reports_variant_count_and_keys() {
         .arg(dir.join("config.json"))
         .output()
         .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    ok(&out);
     let text = String::from_utf8_lossy(&out.stdout);
     assert!(text.contains("variant: pi3x"), "{text}");
     assert!(text.contains("parameters: 988705"), "{text}");
@@ -68,11 +60,7 @@ fn run_writes_fixture_named_outputs() {
         .arg(&out_path)
         .output()
         .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    ok(&out);
     let bytes = std::fs::read(&out_path).unwrap();
     let header_len = u64::from_le_bytes(bytes[..8].try_into().unwrap()) as usize;
     let header = String::from_utf8_lossy(&bytes[8..8 + header_len]);

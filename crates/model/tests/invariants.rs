@@ -1,31 +1,15 @@
 //! Invariants of SPEC-MODEL: permutation equivariance across views (Pi3), orthonormal
 //! rotations with det +1, RoPE identity at position (0, 0).
 
+mod common;
+
+use common::*;
+
 use candle_core::{Device, IndexOp, Tensor};
 use geoff3d_model::heads::rotation_from_raw;
 use geoff3d_model::rope::{Positions, Rope2d};
 use geoff3d_model::runner::load_network;
 use geoff3d_model::{Inputs, ModelConfig, Trace};
-use std::path::PathBuf;
-
-fn fixture(case: &str) -> PathBuf {
-    PathBuf::from(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../../../shared/fixtures/model"
-    ))
-    .join(case)
-}
-
-fn max_abs(t: &Tensor) -> f32 {
-    t.abs()
-        .unwrap()
-        .flatten_all()
-        .unwrap()
-        .max(0)
-        .unwrap()
-        .to_scalar::<f32>()
-        .unwrap()
-}
 
 #[test]
 fn pi3_is_permutation_equivariant_across_views() {

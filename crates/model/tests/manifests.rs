@@ -2,17 +2,14 @@
 //! shapes and order), and the fixture configs reproduce the tiny weights' keys; both are built
 //! from the config alone, without allocating the model.
 
+mod common;
+
+use common::*;
+
 use geoff3d_model::inspect::parameter_manifest;
 use geoff3d_model::params::parse_manifest;
 use geoff3d_model::ModelConfig;
 use std::path::PathBuf;
-
-fn fixtures() -> PathBuf {
-    PathBuf::from(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../../../shared/fixtures/model"
-    ))
-}
 
 fn check(cfg: &ModelConfig, manifest: PathBuf, tensors: usize, values: Option<usize>) {
     let text = std::fs::read_to_string(&manifest)

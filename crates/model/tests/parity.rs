@@ -2,33 +2,19 @@
 //! `outputs.safetensors` (final outputs and intermediates, stage by stage) must match within
 //! max|port − ref| ≤ 1e-4 · max|ref| (the fixture README's tolerance for an f32 port).
 
+mod common;
+
+use common::*;
+
 use candle_core::{DType, Device, Tensor};
 use geoff3d_model::runner::{inputs_from_named, load_network, run_traced};
 use geoff3d_model::ModelConfig;
 use std::collections::HashMap;
 use std::path::PathBuf;
 
-fn fixtures() -> PathBuf {
-    PathBuf::from(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../../../shared/fixtures/model"
-    ))
-}
-
 fn load(path: &PathBuf) -> HashMap<String, Tensor> {
     candle_core::safetensors::load(path, &Device::Cpu)
         .unwrap_or_else(|e| panic!("{}: {e}", path.display()))
-}
-
-fn max_abs(t: &Tensor) -> f32 {
-    t.abs()
-        .unwrap()
-        .flatten_all()
-        .unwrap()
-        .max(0)
-        .unwrap()
-        .to_scalar::<f32>()
-        .unwrap()
 }
 
 /// Keep only the views whose mask is set (for outputs that are defined on posed views only).

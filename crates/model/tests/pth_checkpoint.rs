@@ -4,6 +4,10 @@
 //! like the safetensors file and give the same forward pass, and broken files must give a typed
 //! error that names the file.
 
+mod common;
+
+use common::*;
+
 use candle_core::{DType, Device, Tensor};
 use geoff3d_model::params::WeightFile;
 use geoff3d_model::runner::{load_network, read_inputs};
@@ -15,10 +19,7 @@ fn pth(name: &str) -> PathBuf {
 }
 
 fn pi3_tiny() -> PathBuf {
-    PathBuf::from(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../../../shared/fixtures/model/pi3_tiny"
-    ))
+    fixture("pi3_tiny")
 }
 
 const CHECKPOINTS: [&str; 2] = ["pi3_tiny_model_key.pth", "pi3_tiny_bare.pth"];

@@ -56,6 +56,17 @@ fn run(
     reconstruct(&req, &|_| {})
 }
 
+/// A run with the default settings that must succeed.
+fn run_default(
+    scene: &Scene,
+    plan: &Plan,
+    p: &dyn Predictor,
+    out: &Path,
+    mode: OutputMode,
+) -> RunReport {
+    run(scene, plan, p, &RunSettings::default(), out, mode).unwrap()
+}
+
 /// Median camera-centre error against GT, without any alignment (georeferenced output).
 fn median_centre_error(scene: &Scene, out: &Path) -> f64 {
     let cams = read_cameras_json(&out.join("cameras.json")).unwrap();
@@ -77,15 +88,7 @@ fn anchored_run_is_georeferenced_and_complete() {
     assert!(plan.chunks.len() >= 3);
     let out = tempfile::tempdir().unwrap();
     let p = SimulatedPredictor::new(&scene, Profile::anchored()).unwrap();
-    let r = run(
-        &scene,
-        &plan,
-        &p,
-        &RunSettings::default(),
-        out.path(),
-        OutputMode::Fresh,
-    )
-    .unwrap();
+    let r = run_default(&scene, &plan, &p, out.path(), OutputMode::Fresh);
     assert_eq!(r.counts.chunks_failed, 0);
     assert_eq!(r.counts.cameras_written, 60);
     assert!(r.counts.points > 10_000);
@@ -119,15 +122,7 @@ fn exact_predictor_reproduces_ground_truth() {
     let (scene, plan) = load();
     let out = tempfile::tempdir().unwrap();
     let p = SimulatedPredictor::new(&scene, Profile::anchored().without_errors()).unwrap();
-    let r = run(
-        &scene,
-        &plan,
-        &p,
-        &RunSettings::default(),
-        out.path(),
-        OutputMode::Fresh,
-    )
-    .unwrap();
+    let r = run_default(&scene, &plan, &p, out.path(), OutputMode::Fresh);
     assert!(median_centre_error(&scene, out.path()) < 1e-3);
     for e in &r.edges {
         assert!(
@@ -210,15 +205,7 @@ fn free_frame_predictor_is_placed_by_sim3() {
     let (scene, plan) = load();
     let out = tempfile::tempdir().unwrap();
     let p = SimulatedPredictor::new(&scene, Profile::free()).unwrap();
-    let r = run(
-        &scene,
-        &plan,
-        &p,
-        &RunSettings::default(),
-        out.path(),
-        OutputMode::Fresh,
-    )
-    .unwrap();
+    let r = run_default(&scene, &plan, &p, out.path(), OutputMode::Fresh);
     assert!(r
         .chunks
         .iter()
@@ -283,15 +270,7 @@ fn a_failed_chunk_is_reported_and_rerun_on_resume() {
         inner: &sim,
         healthy: AtomicBool::new(false),
     };
-    let r = run(
-        &scene,
-        &plan,
-        &p,
-        &RunSettings::default(),
-        out.path(),
-        OutputMode::Fresh,
-    )
-    .unwrap();
+    let r = run_default(&scene, &plan, &p, out.path(), OutputMode::Fresh);
     assert_eq!(r.counts.chunks_failed, 1);
     assert_eq!(r.failed_chunks[0].id, 1);
     assert!(r.failed_chunks[0]
@@ -304,15 +283,7 @@ fn a_failed_chunk_is_reported_and_rerun_on_resume() {
         60 - plan.chunks[1].core_views.len()
     );
     p.healthy.store(true, Ordering::SeqCst);
-    let r = run(
-        &scene,
-        &plan,
-        &p,
-        &RunSettings::default(),
-        out.path(),
-        OutputMode::Resume,
-    )
-    .unwrap();
+    let r = run_default(&scene, &plan, &p, out.path(), OutputMode::Resume);
     assert_eq!(r.counts.chunks_failed, 0);
     assert_eq!(r.counts.chunks_predicted, 1);
     assert_eq!(
