@@ -2,14 +2,14 @@
 //! the whole pipeline at scale (`geoff3d bench scale`). They print markdown tables; every
 //! number is measured in the run that prints it.
 
-use crate::commands::demo::default_plan_options;
 use crate::commands::eval::run_input;
-use crate::commands::plan::PipelineArg;
-use crate::commands::reconstruct::{reconstruct_scene, AlignArg, KeepArg, PerturbArg, RunOptions};
+use crate::commands::flag_defaults;
+use crate::commands::plan::{PipelineArg, PlanOptions};
+use crate::commands::reconstruct::{reconstruct_scene, AlignArg, PerturbArg, RunOptions};
 use crate::commands::synth::generate_with_progress;
 use anyhow::{bail, Context, Result};
 use clap::Args;
-use geoff3d_core::stats::{mean, quantile};
+use geoff3d_core::stats::mean;
 use geoff3d_eval::evaluate::{evaluate, EvalOptions};
 use geoff3d_slrf::run::OutputMode;
 use geoff3d_synth::{Preset, SynthOptions};
@@ -99,21 +99,16 @@ const METRICS: [(&str, &str); 7] = [
     ("fscore_5", "F@5"),
 ];
 
+/// `geoff3d reconstruct` defaults with the variant's alignment and propagation.
 fn run_options(seed: u64, align: AlignArg, propagation: bool) -> RunOptions {
     RunOptions {
         predictor: "simulated:anchored".into(),
-        weights: None,
-        model_config: None,
-        device: "cpu".into(),
         align,
-        edge_align: None,
         no_propagation: !propagation,
         seed,
         perturb: Some(PerturbArg::Paper),
         voxel: "auto".into(),
-        voxel_keep: KeepArg::MostConfident,
-        max_points: None,
-        max_side: 518,
+        ..flag_defaults()
     }
 }
 
@@ -182,7 +177,7 @@ pub fn ablation(args: AblationArgs) -> Result<()> {
             }
             for (vi, v) in VARIANTS.iter().enumerate() {
                 let out = work.join(format!("{}_s{seed}_v{vi}", preset.name()));
-                let mut plan = default_plan_options();
+                let mut plan: PlanOptions = flag_defaults();
                 plan.pipeline = v.pipeline;
                 let run = run_options(seed, v.align, v.propagation);
                 reconstruct_scene(&scene, &out, &plan, &run, OutputMode::Force)
@@ -293,13 +288,12 @@ pub fn scale(args: ScaleArgs) -> Result<()> {
     let f = |k: &str| t[k].as_f64().unwrap_or(f64::NAN);
     let before: Vec<(String, f64)> =
         serde_json::from_value(t["before"].clone()).unwrap_or_default();
-    let total = wall;
     let predictor = f("predictor");
     println!("Whole pipeline on a SIMULATED block survey: {} views at {}×{}, simulated:anchored predictor, voxel {}", args.views, args.width, args.height, args.voxel);
     println!();
     println!("| stage | seconds | share |");
     println!("|---|---:|---:|");
-    let row = |name: &str, s: f64| println!("| {name} | {s:.1} | {:.1}% |", 100.0 * s / total);
+    let row = |name: &str, s: f64| println!("| {name} | {s:.1} | {:.1}% |", 100.0 * s / wall);
     for (name, s) in &before {
         row(name, *s);
     }
@@ -312,24 +306,21 @@ pub fn scale(args: ScaleArgs) -> Result<()> {
     row("post-alignment + global alignment", f("alignment"));
     row("fusion", f("fusion"));
     row("export (PLY, LAZ, cameras, COLMAP)", f("export"));
-    row("process wall time", total);
-    let non_predictor = total - predictor;
+    row("process wall time", wall);
+    let non_predictor = wall - predictor;
     println!();
     println!(
         "everything except the predictor: {non_predictor:.1} s ({:.1}% of the wall time); peak RSS {:.2} GiB; {} chunks, {} fused points",
-        100.0 * non_predictor / total,
+        100.0 * non_predictor / wall,
         r["peak_rss_bytes"].as_f64().unwrap_or(f64::NAN) / (1u64 << 30) as f64,
         r["counts"]["chunks"],
         r["counts"]["points"]
     );
-    let per_chunk: Vec<f64> = r["chunks"]
-        .as_array()
-        .map(|c| c.len())
-        .into_iter()
-        .map(|n| predictor / n.max(1) as f64)
-        .collect();
-    if let Some(p) = quantile(&per_chunk, 0.5) {
-        println!("predictor time per chunk: {p:.2} s");
+    if let Some(chunks) = r["chunks"].as_array().filter(|c| !c.is_empty()) {
+        println!(
+            "predictor time per chunk: {:.2} s",
+            predictor / chunks.len() as f64
+        );
     }
     Ok(())
 }

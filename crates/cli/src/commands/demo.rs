@@ -5,13 +5,12 @@
 //! (EXIF/XMP) and planned.
 
 use crate::commands::eval::{run_input, write_metrics};
+use crate::commands::flag_defaults;
 use crate::commands::plan::{
     load_scene_with_progress, plan_with_progress, summary as plan_summary, write_plan_json,
-    FootprintArg, PipelineArg, PlanOptions,
+    PlanOptions,
 };
-use crate::commands::reconstruct::{
-    reconstruct_scene, summary, AlignArg, KeepArg, PerturbArg, RunOptions,
-};
+use crate::commands::reconstruct::{reconstruct_scene, summary, PerturbArg, RunOptions};
 use crate::commands::synth::generate_with_progress;
 use anyhow::{bail, Context, Result};
 use clap::Args;
@@ -46,18 +45,6 @@ pub struct DemoArgs {
     /// Real drone images to import and plan after the simulation (skipped when absent).
     #[arg(long, default_value = "../shared/data/mirafiori/images")]
     pub images: PathBuf,
-}
-
-/// The planner's defaults (as `geoff3d plan` without flags).
-pub fn default_plan_options() -> PlanOptions {
-    PlanOptions {
-        max_views: 30,
-        footprints: FootprintArg::PriorPlane,
-        pipeline: PipelineArg::Hierarchical,
-        ground_height: None,
-        min_chunk_size: 8,
-        origin: None,
-    }
 }
 
 fn prepare(out: &Path) -> Result<()> {
@@ -136,21 +123,15 @@ pub fn run(args: DemoArgs) -> Result<()> {
         scene_dir.display()
     );
 
-    let plan_opts = default_plan_options();
+    // `geoff3d plan` / `geoff3d reconstruct` defaults, with the demo's predictor, seed,
+    // perturbation and voxel.
+    let plan_opts: PlanOptions = flag_defaults();
     let run_opts = RunOptions {
         predictor: "simulated:anchored".into(),
-        weights: None,
-        model_config: None,
-        device: "cpu".into(),
-        align: AlignArg::Ga,
-        edge_align: None,
-        no_propagation: false,
         seed: args.seed,
         perturb: Some(PerturbArg::Paper),
         voxel: "auto".into(),
-        voxel_keep: KeepArg::MostConfident,
-        max_points: None,
-        max_side: 518,
+        ..flag_defaults()
     };
     let report = reconstruct_scene(&scene_dir, &rec, &plan_opts, &run_opts, OutputMode::Force)?;
     println!("2/4 reconstruction (priors perturbed as in the paper):");

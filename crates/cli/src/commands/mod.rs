@@ -8,3 +8,35 @@ pub mod plan;
 pub mod reconstruct;
 pub mod synth;
 pub mod weights;
+
+/// The values a group of flags takes when none is given (its clap defaults), for commands
+/// that build another command's options in code (`demo`, the benchmarks): the defaults are
+/// then written once, on the flags.
+pub fn flag_defaults<T: clap::Args + clap::FromArgMatches>() -> T {
+    let matches = T::augment_args(clap::Command::new("defaults"))
+        .try_get_matches_from(["defaults"])
+        .expect("every flag of the group is optional");
+    T::from_arg_matches(&matches).expect("the defaults parse")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn flag_defaults_are_the_documented_defaults() {
+        let plan: plan::PlanOptions = flag_defaults();
+        assert_eq!((plan.max_views, plan.min_chunk_size), (30, 8));
+        assert!(matches!(plan.pipeline, plan::PipelineArg::Hierarchical));
+        assert!(matches!(plan.footprints, plan::FootprintArg::PriorPlane));
+        assert!(plan.ground_height.is_none() && plan.origin.is_none());
+        let run: reconstruct::RunOptions = flag_defaults();
+        assert_eq!(run.predictor, "simulated");
+        assert_eq!(
+            (run.voxel.as_str(), run.max_side, run.seed),
+            ("0.05", 518, 0)
+        );
+        assert!(matches!(run.align, reconstruct::AlignArg::Ga));
+        assert!(!run.no_propagation && run.perturb.is_none() && run.weights.is_none());
+    }
+}
