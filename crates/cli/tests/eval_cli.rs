@@ -99,12 +99,34 @@ fn outdir_form_writes_flat_numeric_metrics() {
     assert!(m["gde_mean_deg"].as_f64().unwrap() < 1e-6);
     assert!(m["seam_3d"].is_null());
     assert_eq!(m["align_mode"], "none");
+    assert!(m["icp"].is_null() && m["icp_iterations"].is_null());
     for (k, v) in m.as_object().unwrap() {
         assert!(
-            v.is_number() || v.is_null() || ["align_mode", "seeds", "notes"].contains(&k.as_str()),
+            v.is_number()
+                || v.is_null()
+                || ["align_mode", "icp", "seeds", "notes"].contains(&k.as_str()),
             "{k}: {v}"
         );
     }
+}
+
+/// `geoff3d eval` in the explicit form with `--align paper` and the extra arguments.
+fn eval_paper(dir: &Path, extra: &[&str]) -> std::process::Output {
+    geoff3d()
+        .arg("eval")
+        .arg("--pred-points")
+        .arg(dir.join("run/points.ply"))
+        .arg("--gt-points")
+        .arg(dir.join("scene/gt_points.ply"))
+        .arg("--pred-cameras")
+        .arg(dir.join("run/cameras.json"))
+        .arg("--gt-cameras")
+        .arg(dir.join("scene"))
+        .arg("--out")
+        .arg(dir.join("m.json"))
+        .args(extra)
+        .output()
+        .unwrap()
 }
 
 #[test]
@@ -112,21 +134,10 @@ fn explicit_form_with_paper_alignment_removes_the_offset() {
     let dir = tempfile::tempdir().unwrap();
     make(dir.path());
     let out = dir.path().join("m.json");
-    let st = geoff3d()
-        .arg("eval")
-        .arg("--pred-points")
-        .arg(dir.path().join("run/points.ply"))
-        .arg("--gt-points")
-        .arg(dir.path().join("scene/gt_points.ply"))
-        .arg("--pred-cameras")
-        .arg(dir.path().join("run/cameras.json"))
-        .arg("--gt-cameras")
-        .arg(dir.path().join("scene"))
-        .arg("--out")
-        .arg(&out)
-        .output()
-        .unwrap();
+    // The default ICP schedule converges, and says so.
+    let st = eval_paper(dir.path(), &[]);
     ok(&st);
+    assert!(String::from_utf8_lossy(&st.stdout).contains("icp_converged"));
     let m = metrics(&out);
     assert_eq!(m["align_mode"], "paper");
     assert!(
@@ -134,7 +145,31 @@ fn explicit_form_with_paper_alignment_removes_the_offset() {
         "{}",
         m["accuracy_median"]
     );
+    let icp = &m["icp"];
+    assert_eq!(icp["schedule"], "converge");
+    assert_eq!(icp["method"], "point-to-plane");
+    assert_eq!(icp["converged"], true, "{icp}");
+    let n = icp["iterations"].as_u64().unwrap();
+    assert!(
+        n >= 1 && n < icp["max_iterations"].as_u64().unwrap(),
+        "{icp}"
+    );
+    assert_eq!(m["icp_iterations"].as_f64(), Some(n as f64));
+    // The paper's schedule: exactly 8 point-to-point iterations.
+    ok(&eval_paper(dir.path(), &["--icp-iterations", "paper"]));
+    let m = metrics(&out);
     assert_eq!(m["icp_iterations"].as_f64().unwrap(), 8.0);
+    assert_eq!(m["icp"]["schedule"], "8");
+    assert_eq!(m["icp"]["method"], "point-to-point");
+    assert!(
+        m["accuracy_median"].as_f64().unwrap() < 0.05,
+        "{}",
+        m["accuracy_median"]
+    );
+    // A schedule that is neither is refused by name.
+    let st = eval_paper(dir.path(), &["--icp-iterations", "0"]);
+    assert!(!st.status.success());
+    assert!(String::from_utf8_lossy(&st.stderr).contains("converge"));
 }
 
 #[test]

@@ -1,7 +1,7 @@
 //! The evaluation pipeline: clean the inputs, fit the camera Sim(3), align the points as the
 //! mode says, sub-sample, score. Everything it could not compute is NaN with a note saying why.
 
-use crate::align::{icp_sim3, AlignMode, IcpInit, IcpParams};
+use crate::align::{icp_sim3, AlignMode, IcpInit, IcpParams, IcpResult, IcpStop};
 use crate::cloud_metrics::{cloud_metrics, CloudMetrics};
 use crate::error::{EvalError, Result};
 use crate::pose_metrics::{
@@ -76,7 +76,8 @@ pub struct Evaluation {
     pub cloud: CloudMetrics,
     /// The similarity applied to the predicted points.
     pub points_transform: Sim3,
-    pub icp_iterations: Option<usize>,
+    /// The point ICP (`paper` only): its schedule, iterations, convergence and stop.
+    pub icp: Option<IcpResult>,
     pub camera_sim3: Option<Sim3>,
     pub poses: Option<PoseMetrics>,
     pub gde_deg: Option<(f64, f64)>,
@@ -94,6 +95,19 @@ fn icp_start(init: IcpInit, cam_sim3: Option<Sim3>, notes: &mut Vec<String>) -> 
             Sim3::identity()
         }
     }
+}
+
+/// A note when the ICP did not finish its schedule the way it should.
+fn icp_note(r: &IcpResult) -> Option<String> {
+    if let Some(why) = r.stop.early() {
+        return Some(format!("ICP stopped early: {why}"));
+    }
+    (r.stop == IcpStop::Cap).then(|| {
+        format!(
+            "ICP did not converge in {} iterations (last step {:.1e} of the GT extent)",
+            r.iterations_run, r.last_step
+        )
+    })
 }
 
 pub fn evaluate(input: EvalInput, opts: &EvalOptions) -> Result<Report> {
@@ -166,7 +180,7 @@ pub fn run(input: EvalInput, opts: &EvalOptions) -> Result<Evaluation> {
     }
 
     // The points' transform.
-    let mut icp_iterations = None;
+    let mut icp = None;
     let points_transform = match opts.align {
         AlignMode::None => Sim3::identity(),
         AlignMode::Cameras => cam_sim3.ok_or_else(|| {
@@ -182,11 +196,10 @@ pub fn run(input: EvalInput, opts: &EvalOptions) -> Result<Evaluation> {
             opts.seed,
         ) {
             Some(r) => {
-                if let Some(why) = &r.stopped_early {
-                    notes.push(format!("ICP stopped early: {why}"));
-                }
-                icp_iterations = Some(r.iterations_run);
-                r.transform
+                notes.extend(icp_note(&r));
+                let t = r.transform;
+                icp = Some(r);
+                t
             }
             None => {
                 notes.push("ICP could not run: points left unaligned".into());
@@ -243,7 +256,7 @@ pub fn run(input: EvalInput, opts: &EvalOptions) -> Result<Evaluation> {
         n_cameras_matched: pairs.len(),
         cloud,
         points_transform,
-        icp_iterations,
+        icp,
         camera_sim3: cam_sim3,
         poses,
         gde_deg: gde,

@@ -1,6 +1,8 @@
 //! `metrics.json` and the printed table: the flat keys of SPEC-EVAL.md, numbers only (NaN
-//! written as null), plus `align_mode` (a string), `seeds` (an object) and `notes`.
+//! written as null), plus `align_mode` (a string), `icp` (an object, or null without a point
+//! ICP), `seeds` (an object) and `notes`.
 
+use crate::align::IcpResult;
 use crate::evaluate::Evaluation;
 use crate::sample::stream;
 use geoff3d_core::rotation::rotation_angle_between;
@@ -8,11 +10,52 @@ use geoff3d_core::Mat3;
 use serde_json::{json, Map, Value};
 use std::fmt::Write as _;
 
+/// The point ICP as `metrics.json` records it: the object `"icp"`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct IcpReport {
+    /// `converge`, or the fixed number of iterations (the paper: 8).
+    pub schedule: String,
+    /// `point-to-plane` (converge) or `point-to-point` (fixed, the paper's).
+    pub method: String,
+    pub iterations: usize,
+    pub max_iterations: usize,
+    /// Whether the last step met the tolerance.
+    pub converged: bool,
+    /// Why it stopped.
+    pub stop: String,
+}
+
+impl IcpReport {
+    fn of(r: &IcpResult) -> IcpReport {
+        IcpReport {
+            schedule: r.schedule.label(),
+            method: r.schedule.method().to_string(),
+            iterations: r.iterations_run,
+            max_iterations: r.max_iterations,
+            converged: r.converged,
+            stop: r.stop.to_string(),
+        }
+    }
+
+    fn to_json(&self) -> Value {
+        json!({
+            "schedule": self.schedule,
+            "method": self.method,
+            "iterations": self.iterations,
+            "max_iterations": self.max_iterations,
+            "converged": self.converged,
+            "stop": self.stop,
+        })
+    }
+}
+
 /// The flat metrics, in display order.
 #[derive(Clone, Debug)]
 pub struct Report {
     pub values: Vec<(String, f64)>,
     pub align_mode: String,
+    /// The point ICP, when one ran (`--align paper`).
+    pub icp: Option<IcpReport>,
     pub seeds: Vec<(String, u64)>,
     pub notes: Vec<String>,
 }
@@ -73,7 +116,11 @@ impl Report {
             rotation_angle_between(&Mat3::identity(), &t.r).to_degrees(),
         );
         put("align_translation_m", t.t.norm());
-        put("icp_iterations", e.icp_iterations.map_or(nan, |i| i as f64));
+        let icp = e.icp.as_ref();
+        put(
+            "icp_iterations",
+            icp.map_or(nan, |r| r.iterations_run as f64),
+        );
         put("camera_sim3_scale", e.camera_sim3.map_or(nan, |s| s.s));
         let seeds = vec![
             ("base".to_string(), e.seed),
@@ -85,6 +132,7 @@ impl Report {
         Report {
             values: v,
             align_mode: e.align.as_str().to_string(),
+            icp: icp.map(IcpReport::of),
             seeds,
             notes: e.notes.clone(),
         }
@@ -103,6 +151,8 @@ impl Report {
             );
         }
         m.insert("align_mode".into(), json!(self.align_mode));
+        let icp = self.icp.as_ref().map_or(Value::Null, IcpReport::to_json);
+        m.insert("icp".into(), icp);
         let seeds: Map<String, Value> = self
             .seeds
             .iter()
@@ -118,6 +168,11 @@ impl Report {
         let mut s = String::new();
         let _ = writeln!(s, "{:<26} {:>14}", "metric", "value");
         let _ = writeln!(s, "{:<26} {:>14}", "align_mode", self.align_mode);
+        if let Some(icp) = &self.icp {
+            let _ = writeln!(s, "{:<26} {:>14}", "icp_schedule", icp.schedule);
+            let done = if icp.converged { "yes" } else { "no" };
+            let _ = writeln!(s, "{:<26} {:>14}", "icp_converged", done);
+        }
         for (k, x) in &self.values {
             let shown = if x.is_nan() {
                 "—".to_string()

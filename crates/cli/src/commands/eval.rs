@@ -3,6 +3,7 @@
 
 use anyhow::{bail, Context, Result};
 use clap::Args;
+use geoff3d_eval::align::IcpIterations;
 use geoff3d_eval::evaluate::{evaluate, EvalInput, EvalOptions};
 use geoff3d_eval::pose_metrics::NamedPose;
 use geoff3d_eval::run_seams::seam_edges_from_run;
@@ -13,7 +14,7 @@ use std::path::{Path, PathBuf};
 
 #[derive(Args, Debug)]
 #[command(
-    after_help = "Forms:\n  geoff3d eval OUTDIR --gt SCENE [--align paper|none|cameras] [--out metrics.json]\n  \
+    after_help = "Forms:\n  geoff3d eval OUTDIR --gt SCENE [--align paper|none|cameras] [--icp-iterations converge|paper|N] [--out metrics.json]\n  \
     geoff3d eval --pred-points A.ply --gt-points B.ply [--pred-cameras cameras.json --gt-cameras SCENE_OR_cameras.json]"
 )]
 pub struct EvalArgs {
@@ -41,6 +42,11 @@ pub struct EvalArgs {
     /// when no cameras match) or the identity (the reference implementation's start).
     #[arg(long, default_value = "cameras")]
     pub icp_init: IcpInit,
+    /// Schedule of the point ICP: `converge` (default; point-to-plane with scale until a step
+    /// moves no point by more than 1e-6 of the cloud's extent, at most 200 iterations), or N
+    /// fixed point-to-point iterations — `paper` (or 8) is the paper's protocol.
+    #[arg(long, default_value = "converge", value_name = "converge|paper|N")]
+    pub icp_iterations: IcpIterations,
     /// Where to write the metrics (default: OUTDIR/metrics.json, or ./metrics.json).
     #[arg(long)]
     pub out: Option<PathBuf>,
@@ -112,12 +118,13 @@ pub fn run_input(outdir: &Path, scene: &Path, opts: &EvalOptions) -> Result<Eval
 }
 
 pub fn run(args: EvalArgs) -> Result<()> {
-    let opts = EvalOptions {
+    let mut opts = EvalOptions {
         align: args.align,
         seed: args.seed,
         icp_init: args.icp_init,
         ..Default::default()
     };
+    opts.icp.iterations = args.icp_iterations;
     let notes = Vec::new();
     let (input, default_out) = if let Some(outdir) = &args.outdir {
         if args.pred_points.is_some() || args.gt_points.is_some() {
