@@ -32,8 +32,14 @@ pub struct ImageMeta {
     pub height: u32,
     pub position: Option<Geodetic>,
     pub altitude_kind: Option<AltitudeKind>,
+    /// Why the altitude has that kind (the vendor rule that applied).
+    pub altitude_basis: Option<String>,
     /// Height above ground / take-off (m).
     pub height_above_ground: Option<f64>,
+    /// The tag it came from (`prefix:LocalName`).
+    pub height_above_ground_tag: Option<String>,
+    /// EXIF `Make` (or the vendor an XMP namespace names).
+    pub make: Option<String>,
     /// Camera-to-world rotation (ENU world, OpenCV camera).
     pub rotation: Option<(Mat3, AttitudeSource)>,
     pub intrinsics: Option<(Pinhole, IntrinsicsSource)>,
@@ -70,6 +76,7 @@ struct ExifFields {
     size: Option<(u32, u32)>,
     time: Option<String>,
     orientation: Option<u32>,
+    make: Option<String>,
 }
 
 fn read_exif_fields(raw: Vec<u8>, problems: &mut Vec<String>) -> Option<ExifFields> {
@@ -166,6 +173,7 @@ fn read_exif_fields(raw: Vec<u8>, problems: &mut Vec<String>) -> Option<ExifFiel
             .and_then(ascii)
             .or_else(|| get(Tag::DateTime).and_then(ascii)),
         orientation: get(Tag::Orientation).and_then(|v| v.get_uint(0)),
+        make: get(Tag::Make).and_then(ascii).filter(|m| !m.is_empty()),
     })
 }
 
@@ -231,6 +239,68 @@ fn intrinsics(
     None
 }
 
+/// Local names of above-ground (or above-take-off) heights in drone metadata, in order of
+/// preference, read from ANY XMP namespace so that one list covers the vendors: DJI
+/// `drone-dji:RelativeAltitude` and Parrot's `AltitudeFromTakeOff` (the names exiftool's DJI
+/// and Parrot tables use), the senseFly/AgEagle and `Camera:` schema names, and the generic
+/// spellings other firmwares write. The first name found wins.
+pub const ABOVE_GROUND_TAGS: [&str; 7] = [
+    "RelativeAltitude",
+    "HeightAboveGround",
+    "AboveGroundAltitude",
+    "AGLAltitude",
+    "AltitudeAboveGround",
+    "AltitudeFromTakeOff",
+    "RelativeHeight",
+];
+
+/// Height above ground (m) and the tag it came from.
+fn height_above_ground(xmp: &XmpProps) -> Option<(f64, String)> {
+    xmp.any_f64(&ABOVE_GROUND_TAGS)
+        .filter(|(h, _)| h.is_finite())
+}
+
+/// A vendor named by an XMP namespace, for images whose EXIF has no `Make`.
+fn xmp_vendor(xmp: &XmpProps) -> Option<&'static str> {
+    [
+        ("drone-dji", "DJI"),
+        ("sensefly", "senseFly"),
+        ("drone-parrot", "Parrot"),
+        ("drone-skydio", "Skydio"),
+        ("micasense", "MicaSense"),
+    ]
+    .into_iter()
+    .find(|(ns, _)| xmp.has_namespace(ns))
+    .map(|(_, vendor)| vendor)
+}
+
+/// What a vendor's GPS altitude is measured from, and why we think so. DJI writes heights
+/// above the WGS84 ellipsoid when its RTK module positions the aircraft (`RtkFlag` > 0:
+/// 16 single, 34 float, 50 fixed) and a barometric altitude otherwise (DJI's own statement,
+/// and what surveys show: it drifts with the air pressure). Every other camera gets
+/// `Unknown`: EXIF calls GPSAltitude "above sea level", but vendors do not agree on it.
+pub fn altitude_convention(make: Option<&str>, xmp: &XmpProps) -> (AltitudeKind, String) {
+    let is_dji = make.is_some_and(|m| m.to_ascii_uppercase().starts_with("DJI"))
+        || xmp.has_namespace("drone-dji");
+    if is_dji {
+        return match xmp.dji_f64("RtkFlag") {
+            Some(flag) if flag > 0.0 => (
+                AltitudeKind::Ellipsoidal,
+                format!("DJI with RTK (RtkFlag {flag}): WGS84 ellipsoidal height"),
+            ),
+            _ => (
+                AltitudeKind::Barometric,
+                "DJI without RTK: barometric altitude (not a geodetic height; may drift)".into(),
+            ),
+        };
+    }
+    let who = make.unwrap_or("camera of unknown make");
+    (
+        AltitudeKind::Unknown,
+        format!("{who}: EXIF GPS altitude, vertical datum not stated"),
+    )
+}
+
 fn valid_position(lat: f64, lon: f64, alt: f64) -> bool {
     lat.is_finite() && lon.is_finite() && alt.is_finite() && lat.abs() <= 90.0 && lon.abs() <= 180.0
 }
@@ -257,7 +327,7 @@ pub fn read_jpeg_meta(path: &Path) -> Result<ImageMeta> {
 
     // Position: EXIF GPS, else the DJI XMP copy.
     let mut position = None;
-    let mut altitude_kind = None;
+    let mut altitude_kind: Option<AltitudeKind> = None;
     if let Some((lat, lon)) = exif.as_ref().and_then(|e| e.gps) {
         let alt = exif
             .as_ref()
@@ -266,7 +336,6 @@ pub fn read_jpeg_meta(path: &Path) -> Result<ImageMeta> {
         match alt {
             Some(alt) if valid_position(lat, lon, alt) && !(lat == 0.0 && lon == 0.0) => {
                 position = Some(Geodetic::new(lat, lon, alt));
-                altitude_kind = Some(AltitudeKind::Amsl);
             }
             Some(_) => problems.push(format!(
                 "EXIF GPS position ({lat}, {lon}) is invalid (no fix?)"
@@ -285,7 +354,6 @@ pub fn read_jpeg_meta(path: &Path) -> Result<ImageMeta> {
         if let (Some(lat), Some(lon), Some(alt)) = (lat, lon, xmp.dji_f64("AbsoluteAltitude")) {
             if valid_position(lat, lon, alt) && !(lat == 0.0 && lon == 0.0) {
                 position = Some(Geodetic::new(lat, lon, alt));
-                altitude_kind = Some(AltitudeKind::Amsl);
                 problems.push("position from DJI XMP (no usable EXIF GPS)".into());
             }
         }
@@ -294,17 +362,19 @@ pub fn read_jpeg_meta(path: &Path) -> Result<ImageMeta> {
         problems.push("no GPS position in EXIF or XMP".into());
     }
 
-    let height_above_ground = xmp
-        .dji_f64("RelativeAltitude")
-        .or_else(|| {
-            xmp.sensefly_f64(&[
-                "HeightAboveGround",
-                "RelativeAltitude",
-                "AGLAltitude",
-                "AboveGroundAltitude",
-            ])
-        })
-        .filter(|h| h.is_finite());
+    let (height_above_ground, height_above_ground_tag) = match height_above_ground(&xmp) {
+        Some((h, tag)) => (Some(h), Some(tag)),
+        None => (None, None),
+    };
+    let make = exif
+        .as_ref()
+        .and_then(|e| e.make.clone())
+        .or_else(|| xmp_vendor(&xmp).map(str::to_string));
+    let (kind, basis) = altitude_convention(make.as_deref(), &xmp);
+    if position.is_some() {
+        altitude_kind = Some(kind);
+    }
+    let altitude_basis = position.is_some().then_some(basis);
 
     let dji_gimbal = (
         xmp.dji_f64("GimbalYawDegree"),
@@ -338,7 +408,10 @@ pub fn read_jpeg_meta(path: &Path) -> Result<ImageMeta> {
         height,
         position,
         altitude_kind,
+        altitude_basis,
         height_above_ground,
+        height_above_ground_tag,
+        make,
         rotation,
         intrinsics,
         capture_time: exif.and_then(|e| e.time),

@@ -7,6 +7,7 @@
 // `!(x > 0.0)` is deliberate: unlike `x <= 0.0` it is also true for NaN, which must be refused.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
+pub mod altitude_check;
 pub mod atomic;
 pub mod cameras_json;
 pub mod cams;

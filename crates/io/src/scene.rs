@@ -42,17 +42,32 @@ pub enum IntrinsicsSource {
     Unknown,
 }
 
-/// Which altitude the translation prior uses (reported, SPEC-SLRF §0).
+/// What the altitude of a geodetic position prior is measured from (reported, SPEC-SLRF §0).
+/// Vendors disagree: EXIF says "above sea level", but RTK drones write ellipsoidal heights and
+/// consumer drones a barometric altitude, so the label comes from a vendor rule
+/// ([`crate::image_meta`]) and is `Unknown` where no rule applies — never assumed.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum AltitudeKind {
-    /// WGS84 ellipsoidal height (e.g. senseFly `GPSAltitude` in XMP or priors.csv `alt`).
+    /// Height above the WGS84 ellipsoid (priors.csv `alt`; DJI with its RTK module).
     Ellipsoidal,
-    /// Above mean sea level (EXIF GPSAltitude, DJI AbsoluteAltitude): used as if ellipsoidal;
-    /// the geoid offset is a constant over a survey and does not change the local geometry.
+    /// Above mean sea level (orthometric, on a geoid), where the source says so.
     Amsl,
+    /// Barometric altitude (DJI without RTK): the take-off point's nominal height plus the
+    /// barometer's climb; not a geodetic datum, and it drifts with the air pressure.
+    Barometric,
+    /// EXIF GPS altitude of a camera without a known convention: nominally above sea level,
+    /// but the vertical datum is not stated.
+    Unknown,
     /// Local metres (priors.csv x, y, z or cams/).
     Local,
+}
+
+impl AltitudeKind {
+    /// Whether the value is a height on the globe (a datum is known).
+    pub fn is_geodetic(self) -> bool {
+        matches!(self, AltitudeKind::Ellipsoidal | AltitudeKind::Amsl)
+    }
 }
 
 /// One image of the survey.
@@ -168,6 +183,9 @@ pub struct Scene {
     pub views: Vec<View>,
     /// Scene-level notes (assumptions made, sources used).
     pub notes: Vec<String>,
+    /// Problems a user must look at (altitude drift, outliers): printed loudly.
+    #[serde(default)]
+    pub warnings: Vec<String>,
 }
 
 impl Scene {
@@ -184,4 +202,6 @@ impl Scene {
     }
 }
 
-pub use crate::scene_load::{load_scene, load_scene_with, LoadOptions, MIN_IMAGE_SIDE};
+pub use crate::scene_load::{
+    load_scene, load_scene_with, AltitudeFrom, LoadOptions, MIN_IMAGE_SIDE,
+};

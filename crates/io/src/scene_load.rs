@@ -1,6 +1,7 @@
 //! Reading a scene directory into a [`Scene`]. See `scene.rs` for the layout and the order of
 //! precedence of the prior sources.
 
+use crate::altitude_check::{check_altitudes, takeoff_height, AltitudeSample};
 use crate::cams::read_cam;
 use crate::error::{IoError, Result};
 use crate::image_meta::{read_image_size, read_jpeg_meta, ImageMeta};
@@ -20,12 +21,24 @@ pub const MIN_IMAGE_SIDE: u32 = 32;
 
 const IMAGE_EXTENSIONS: [&str; 7] = ["jpg", "jpeg", "png", "bmp", "tif", "tiff", "webp"];
 
+/// Which altitude the position priors use.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum AltitudeFrom {
+    /// The GNSS altitude as written (EXIF, XMP, priors.csv).
+    #[default]
+    Gnss,
+    /// Take-off height (GNSS − relative altitude at the start of the flight) + the relative
+    /// altitude of each view: immune to GNSS altitude drift.
+    Relative,
+}
+
 /// Options of [`load_scene_with`].
 #[derive(Clone, Debug, Default)]
 pub struct LoadOptions {
     /// Geodetic origin of the local ENU frame; default: `scene.json`'s, else the first usable
     /// view's position (in acquisition order).
     pub origin: Option<Geodetic>,
+    pub altitude_from: AltitudeFrom,
 }
 
 /// Read a scene (directory, or a `priors.csv` file) with default options.
@@ -179,7 +192,10 @@ pub fn load_scene_with(
                         height: h,
                         position: None,
                         altitude_kind: None,
+                        altitude_basis: None,
                         height_above_ground: None,
+                        height_above_ground_tag: None,
+                        make: None,
                         rotation: None,
                         intrinsics: None,
                         capture_time: None,
@@ -366,6 +382,9 @@ pub fn load_scene_with(
                 v.height = h;
             }
         }
+        v.height_above_ground = row
+            .and_then(|r| r.rel_alt)
+            .or_else(|| meta_i.and_then(|m| m.height_above_ground));
         // Translation.
         let csv_geo = row.and_then(|r| Some(Geodetic::new(r.lat?, r.lon?, r.alt?)));
         let csv_xyz = row.and_then(|r| Some(Vec3::new(r.x?, r.y?, r.z?)));
@@ -382,11 +401,8 @@ pub fn load_scene_with(
             v.translation_prior = Some(c.t);
             v.altitude_kind = Some(AltitudeKind::Local);
         }
-        if let Some(g) = v.geodetic {
-            match &enu {
-                Some(f) => v.translation_prior = Some(f.geodetic_to_enu(&g)),
-                None => v.exclude("position is geodetic but the scene frame is local (cams/ without an origin in scene.json)"),
-            }
+        if v.geodetic.is_some() && enu.is_none() {
+            v.exclude("position is geodetic but the scene frame is local (cams/ without an origin in scene.json)");
         }
         // Rotation.
         let csv_rot = row.and_then(|r| {
@@ -443,9 +459,6 @@ pub fn load_scene_with(
             v.intrinsics = Some(k);
             v.intrinsics_source = src;
         }
-        v.height_above_ground = row
-            .and_then(|r| r.rel_alt)
-            .or_else(|| meta_i.and_then(|m| m.height_above_ground));
         // Usability.
         if v.width == 0 || v.height == 0 {
             v.exclude("image size unknown (no image file; give width and height in priors.csv)");
@@ -455,10 +468,21 @@ pub fn load_scene_with(
                 v.width, v.height
             ));
         }
+    }
+    let warnings = settle_altitudes(&root, &mut views, opts.altitude_from, &mut notes)?;
+    if let Some(f) = &enu {
+        for v in views.iter_mut() {
+            if let Some(g) = v.geodetic {
+                v.translation_prior = Some(f.geodetic_to_enu(&g));
+            }
+        }
+    }
+    for v in views.iter_mut() {
         if v.translation_prior.is_none() {
             v.exclude("no position prior (no GPS in EXIF/XMP, no priors.csv row, no cams/ file)");
         }
     }
+    notes.extend(altitude_notes(&views, &image_metas));
     if has_cams && cams_found == 0 {
         notes.push(format!(
             "{} holds no camera file matching an image",
@@ -472,7 +496,103 @@ pub fn load_scene_with(
         meta,
         views,
         notes,
+        warnings,
     })
+}
+
+/// Check the geodetic altitudes of the used views (acquisition order) and, with
+/// [`AltitudeFrom::Relative`], replace them by take-off height + relative altitude.
+fn settle_altitudes(
+    root: &Path,
+    views: &mut [View],
+    from: AltitudeFrom,
+    notes: &mut Vec<String>,
+) -> Result<Vec<String>> {
+    let geodetic: Vec<usize> = (0..views.len())
+        .filter(|&i| views[i].is_used() && views[i].geodetic.is_some())
+        .collect();
+    let Some(first) = geodetic
+        .first()
+        .map(|&i| views[i].geodetic.expect("filtered"))
+    else {
+        if from == AltitudeFrom::Relative {
+            notes.push("--altitude-from relative: no geodetic positions, nothing changed".into());
+        }
+        return Ok(Vec::new());
+    };
+    // Horizontal positions about the first view (metres; the checks only need local geometry).
+    let local = EnuFrame::new(first);
+    let samples: Vec<AltitudeSample> = geodetic
+        .iter()
+        .map(|&i| {
+            let g = views[i].geodetic.expect("filtered");
+            let p = local.geodetic_to_enu(&Geodetic::new(g.lat, g.lon, first.h));
+            AltitudeSample {
+                name: views[i].name.clone(),
+                xy: [p.x, p.y],
+                altitude: g.h,
+                relative: views[i].height_above_ground,
+            }
+        })
+        .collect();
+    let findings = check_altitudes(&samples);
+    if from == AltitudeFrom::Gnss {
+        return Ok(findings.warnings);
+    }
+    let Some(takeoff) = takeoff_height(&samples) else {
+        return Err(IoError::scene(
+            root,
+            "--altitude-from relative: no image has a relative (above take-off) altitude",
+        ));
+    };
+    let mut missing = 0;
+    for &i in &geodetic {
+        let v = &mut views[i];
+        match v.height_above_ground {
+            Some(rel) => {
+                let g = v.geodetic.expect("filtered");
+                v.geodetic = Some(Geodetic::new(g.lat, g.lon, takeoff + rel));
+            }
+            None => {
+                missing += 1;
+                v.exclude("--altitude-from relative: the image has no relative altitude");
+            }
+        }
+    }
+    notes.push(format!(
+        "--altitude-from relative: altitudes are take-off height {takeoff:.2} m (median of the first views' GNSS − relative altitude) + relative altitude{}",
+        if missing > 0 { format!("; {missing} views without a relative altitude excluded") } else { String::new() }
+    ));
+    for w in findings.warnings {
+        notes.push(format!("corrected by --altitude-from relative: {w}"));
+    }
+    Ok(Vec::new())
+}
+
+/// One note per altitude convention and per above-ground tag found in the images.
+fn altitude_notes(views: &[View], metas: &[Option<ImageMeta>]) -> Vec<String> {
+    let mut basis: BTreeMap<String, usize> = BTreeMap::new();
+    let mut agl: BTreeMap<String, usize> = BTreeMap::new();
+    for (v, m) in views.iter().zip(metas) {
+        let Some(m) = m.as_ref().filter(|_| v.is_used()) else {
+            continue;
+        };
+        if let Some(b) = &m.altitude_basis {
+            *basis.entry(b.clone()).or_default() += 1;
+        }
+        if let Some(t) = &m.height_above_ground_tag {
+            *agl.entry(t.clone()).or_default() += 1;
+        }
+    }
+    let mut out: Vec<String> = basis
+        .into_iter()
+        .map(|(b, n)| format!("altitude of {n} views: {b}"))
+        .collect();
+    out.extend(
+        agl.into_iter()
+            .map(|(t, n)| format!("height above ground of {n} views from XMP {t}")),
+    );
+    out
 }
 
 fn file_name(p: &Path) -> String {

@@ -1,6 +1,7 @@
-//! Drone XMP: the `drone-dji:*` attributes of DJI images and the `sensefly:*` properties of
-//! senseFly images (written either as attributes of `rdf:Description` or as child elements;
-//! both forms are read).
+//! Drone XMP: the `drone-dji:*` attributes of DJI images, the `sensefly:*` properties of
+//! senseFly images and every other namespaced simple property (Parrot `drone-parrot:*`,
+//! Skydio `drone-skydio:*`, Autel, the Pix4D/MicaSense `Camera:*` schema, …), written either
+//! as attributes of `rdf:Description` or as child elements; both forms are read.
 
 use quick_xml::events::Event;
 use std::collections::BTreeMap;
@@ -10,9 +11,30 @@ use std::collections::BTreeMap;
 pub struct XmpProps {
     pub dji: BTreeMap<String, String>,
     pub sensefly: BTreeMap<String, String>,
+    /// Every namespaced simple property, keyed by (lower-case prefix, local name), the
+    /// vendor ones above included. Structural RDF/XMP containers are left out.
+    pub all: BTreeMap<(String, String), String>,
 }
 
 impl XmpProps {
+    /// The first property whose local name is one of `names` (ASCII case-insensitive), in the
+    /// order of `names`, from any namespace: with the prefix it was found under.
+    pub fn any_f64(&self, names: &[&str]) -> Option<(f64, String)> {
+        names.iter().find_map(|n| {
+            self.all
+                .iter()
+                .filter(|((_, local), _)| local.eq_ignore_ascii_case(n))
+                .find_map(|((prefix, local), v)| {
+                    parse_number(v).map(|x| (x, format!("{prefix}:{local}")))
+                })
+        })
+    }
+
+    /// Whether any property uses the namespace `prefix` (lower case).
+    pub fn has_namespace(&self, prefix: &str) -> bool {
+        self.all.keys().any(|(p, _)| p == prefix)
+    }
+
     /// A DJI property as a number (DJI writes `+106.80`).
     pub fn dji_f64(&self, key: &str) -> Option<f64> {
         self.dji.get(key).and_then(|v| parse_number(v))
@@ -53,13 +75,33 @@ pub fn parse_number(s: &str) -> Option<f64> {
     }
 }
 
-fn vendor_of(qname: &[u8]) -> Option<(bool, String)> {
+/// Prefixes of the XMP/RDF structure itself (not properties a vendor writes).
+const STRUCTURAL_PREFIXES: [&str; 3] = ["x", "rdf", "xmlns"];
+
+/// A namespaced name split into (lower-case prefix, local name).
+fn split_qname(qname: &[u8]) -> Option<(String, String)> {
     let name = std::str::from_utf8(qname).ok()?;
     let (prefix, local) = name.split_once(':')?;
-    match prefix.to_ascii_lowercase().as_str() {
-        "drone-dji" => Some((true, local.to_string())),
-        "sensefly" => Some((false, local.to_string())),
-        _ => None,
+    let prefix = prefix.to_ascii_lowercase();
+    if STRUCTURAL_PREFIXES.contains(&prefix.as_str()) || local.is_empty() {
+        return None;
+    }
+    Some((prefix, local.to_string()))
+}
+
+impl XmpProps {
+    /// Record one property (the first value of a name wins).
+    fn insert(&mut self, (prefix, local): (String, String), value: String) {
+        match prefix.as_str() {
+            "drone-dji" => {
+                self.dji.entry(local.clone()).or_insert(value.clone());
+            }
+            "sensefly" => {
+                self.sensefly.entry(local.clone()).or_insert(value.clone());
+            }
+            _ => {}
+        }
+        self.all.entry((prefix, local)).or_insert(value);
     }
 }
 
@@ -68,39 +110,29 @@ fn vendor_of(qname: &[u8]) -> Option<(bool, String)> {
 pub fn parse_xmp(xml: &str) -> XmpProps {
     let mut props = XmpProps::default();
     let mut reader = quick_xml::Reader::from_str(xml);
-    let mut open: Option<(bool, String)> = None;
+    let mut open: Option<(String, String)> = None;
     loop {
         match reader.read_event() {
             Ok(Event::Start(e)) | Ok(Event::Empty(e)) => {
                 for attr in e.attributes().flatten() {
-                    if let Some((is_dji, local)) = vendor_of(attr.key.as_ref()) {
+                    if let Some(name) = split_qname(attr.key.as_ref()) {
                         let value = attr
                             .unescape_value()
                             .map(|v| v.into_owned())
                             .unwrap_or_default();
-                        let map = if is_dji {
-                            &mut props.dji
-                        } else {
-                            &mut props.sensefly
-                        };
-                        map.entry(local).or_insert(value);
+                        props.insert(name, value);
                     }
                 }
-                open = vendor_of(e.name().as_ref());
+                open = split_qname(e.name().as_ref());
             }
             Ok(Event::Text(t)) => {
-                if let Some((is_dji, local)) = open.take() {
+                if let Some(name) = open.take() {
                     let value = t
                         .unescape()
                         .map(|v| v.trim().to_string())
                         .unwrap_or_default();
                     if !value.is_empty() {
-                        let map = if is_dji {
-                            &mut props.dji
-                        } else {
-                            &mut props.sensefly
-                        };
-                        map.entry(local).or_insert(value);
+                        props.insert(name, value);
                     }
                 }
             }
@@ -137,6 +169,24 @@ mod tests {
         assert_eq!(p.sensefly_f64(&["Heading"]), Some(271.5));
         assert_eq!(p.sensefly_f64(&["pitchangle"]), Some(-2.0));
         assert_eq!(p.sensefly_f64(&["RollAngle"]), Some(1.25));
+    }
+
+    #[test]
+    fn other_vendors_namespaces_are_kept() {
+        let xml = r#"<x:xmpmeta><rdf:RDF><rdf:Description
+            xmlns:drone-parrot="http://www.parrot.com/drone-parrot/1.0/"
+            drone-parrot:CameraPitchDegree="-90.0">
+            <Camera:AboveGroundAltitude>61.5</Camera:AboveGroundAltitude>
+            </rdf:Description></rdf:RDF></x:xmpmeta>"#;
+        let p = parse_xmp(xml);
+        assert_eq!(
+            p.any_f64(&["HeightAboveGround", "AboveGroundAltitude"]),
+            Some((61.5, "camera:AboveGroundAltitude".to_string()))
+        );
+        assert!(p.has_namespace("drone-parrot"));
+        assert!(p.dji.is_empty() && p.sensefly.is_empty());
+        // The RDF structure itself is not a property.
+        assert!(!p.all.keys().any(|(prefix, _)| prefix == "rdf"));
     }
 
     #[test]

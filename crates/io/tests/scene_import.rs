@@ -320,3 +320,137 @@ fn priors_csv_plans_without_images_and_overrides_exif() {
         2
     );
 }
+
+/// An XMP APP1 segment holding `body` inside one `rdf:Description`.
+fn xmp_segment(body: &str) -> (u8, Vec<u8>) {
+    let xml = format!(
+        "<x:xmpmeta xmlns:x=\"adobe:ns:meta/\"><rdf:RDF xmlns:rdf=\"http://www.w3.org/1999/02/22-rdf-syntax-ns#\">\
+         <rdf:Description {body}/></rdf:RDF></x:xmpmeta>"
+    );
+    let mut p = b"http://ns.adobe.com/xap/1.0/\0".to_vec();
+    p.extend_from_slice(xml.as_bytes());
+    (0xE1, p)
+}
+
+/// A small JPEG whose metadata is `segs`.
+fn jpeg_with(segs: &[(u8, Vec<u8>)]) -> Vec<u8> {
+    let (small_segs, small_scan) = split_jpeg(&small_jpeg(160, 130));
+    let mut all = segs.to_vec();
+    all.extend(small_segs.into_iter().filter(|(m, _)| *m != 0xE0));
+    join_jpeg(&all, &small_scan)
+}
+
+#[test]
+fn vendor_height_tags_and_what_the_altitude_means() {
+    use geoff3d_io::scene::AltitudeKind;
+    // The real survey: DJI with RTK (RtkFlag 50) writes ellipsoidal heights.
+    let real = read_jpeg_meta(&mirafiori().join("images/DJI_0010.JPG")).unwrap();
+    assert_eq!(real.altitude_kind, Some(AltitudeKind::Ellipsoidal));
+    assert!(real
+        .altitude_basis
+        .as_deref()
+        .unwrap()
+        .contains("RtkFlag 50"));
+    assert_eq!(
+        real.height_above_ground_tag.as_deref(),
+        Some("drone-dji:RelativeAltitude")
+    );
+
+    let dir = tempfile::tempdir().unwrap();
+    let exif: Vec<_> = metadata_of("DJI_0010.JPG")
+        .into_iter()
+        .filter(|(_, p)| !is_xmp(p))
+        .collect();
+    // DJI EXIF with a DJI XMP that has no RTK flag: barometric altitude.
+    let mut segs = exif.clone();
+    segs.push(xmp_segment(
+        "xmlns:drone-dji=\"http://www.dji.com/drone-dji/1.0/\" drone-dji:RelativeAltitude=\"+60.2\"",
+    ));
+    let p = dir.path().join("dji_no_rtk.jpg");
+    std::fs::write(&p, jpeg_with(&segs)).unwrap();
+    let m = read_jpeg_meta(&p).unwrap();
+    assert_eq!(m.altitude_kind, Some(AltitudeKind::Barometric));
+    assert_eq!(m.height_above_ground, Some(60.2));
+
+    // Another make (the EXIF Make patched in place) with a Camera-schema height: the datum is
+    // not assumed, the height above ground is read whatever the namespace.
+    let mut other = exif.clone();
+    for (_, payload) in &mut other {
+        if let Some(at) = payload.windows(4).position(|w| w == b"DJI\0") {
+            payload[at..at + 3].copy_from_slice(b"XYZ");
+        }
+    }
+    other.push(xmp_segment(
+        "xmlns:Camera=\"http://pix4d.com/camera/1.0/\" Camera:AboveGroundAltitude=\"61.5\"",
+    ));
+    let p = dir.path().join("other.jpg");
+    std::fs::write(&p, jpeg_with(&other)).unwrap();
+    let m = read_jpeg_meta(&p).unwrap();
+    assert_eq!(m.make.as_deref(), Some("XYZ"));
+    assert_eq!(m.altitude_kind, Some(AltitudeKind::Unknown));
+    assert!(m
+        .altitude_basis
+        .as_deref()
+        .unwrap()
+        .contains("datum not stated"));
+    assert_eq!(m.height_above_ground, Some(61.5));
+    assert_eq!(
+        m.height_above_ground_tag.as_deref(),
+        Some("camera:AboveGroundAltitude")
+    );
+}
+
+/// A serpentine of DJI images (position in XMP only) flying 100 m above a take-off at 250 m,
+/// whose GNSS altitude drifts by `drift` metres over the flight.
+fn drifting_survey(dir: &Path, drift: f64) {
+    let n = 24;
+    for i in 0..n {
+        let (line, k) = (i / 8, i % 8);
+        let east = if line % 2 == 0 { k } else { 7 - k } as f64 * 1.5e-4;
+        let lat = 45.0 + line as f64 * 2.0e-4;
+        let lon = 7.6 + east;
+        let alt = 350.0 + drift * i as f64 / (n - 1) as f64;
+        let seg = xmp_segment(&format!(
+            "xmlns:drone-dji=\"http://www.dji.com/drone-dji/1.0/\" drone-dji:GpsLatitude=\"{lat}\" \
+             drone-dji:GpsLongitude=\"{lon}\" drone-dji:AbsoluteAltitude=\"{alt:+.2}\" \
+             drone-dji:RelativeAltitude=\"+100.00\" drone-dji:GimbalYawDegree=\"0\" drone-dji:GimbalPitchDegree=\"-90\""
+        ));
+        std::fs::write(dir.join(format!("D{i:03}.JPG")), jpeg_with(&[seg])).unwrap();
+    }
+}
+
+#[test]
+fn altitude_drift_is_reported_and_altitude_from_relative_corrects_it() {
+    use geoff3d_io::scene::{load_scene_with, AltitudeFrom, LoadOptions};
+    let dir = tempfile::tempdir().unwrap();
+    drifting_survey(dir.path(), 100.0);
+    let scene = load_scene(dir.path()).unwrap();
+    assert_eq!(scene.n_used(), 24);
+    assert_eq!(scene.warnings.len(), 1, "{:?}", scene.warnings);
+    assert!(
+        scene.warnings[0].contains("+100.0 m")
+            && scene.warnings[0].contains("--altitude-from relative"),
+        "{:?}",
+        scene.warnings
+    );
+    let opts = LoadOptions {
+        altitude_from: AltitudeFrom::Relative,
+        ..Default::default()
+    };
+    let fixed = load_scene_with(dir.path(), &opts, &|_, _| {}).unwrap();
+    assert!(fixed.warnings.is_empty(), "{:?}", fixed.warnings);
+    assert!(fixed.notes.iter().any(|n| n.contains("take-off height")));
+    let z: Vec<f64> = fixed
+        .views
+        .iter()
+        .map(|v| v.translation_prior.unwrap().z)
+        .collect();
+    // Constant height now; ENU z of a flat flight curves with the Earth by < 1 cm over 100 m.
+    let spread = z.iter().fold(f64::NEG_INFINITY, |a, b| a.max(*b))
+        - z.iter().fold(f64::INFINITY, |a, b| a.min(*b));
+    assert!(spread < 0.05, "{z:?}");
+    // A clean flight gives no warning at all.
+    let clean = tempfile::tempdir().unwrap();
+    drifting_survey(clean.path(), 0.0);
+    assert!(load_scene(clean.path()).unwrap().warnings.is_empty());
+}

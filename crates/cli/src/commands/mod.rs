@@ -29,12 +29,12 @@ mod tests {
         assert_eq!((plan.max_views, plan.min_chunk_size), (30, 8));
         assert!(matches!(plan.pipeline, plan::PipelineArg::Hierarchical));
         assert!(matches!(plan.footprints, plan::FootprintArg::PriorPlane));
-        assert!(plan.ground_height.is_none() && plan.origin.is_none());
+        assert!(plan.ground_height.is_none() && plan.origin.is_none() && !plan.force_plan);
         let run: reconstruct::RunOptions = flag_defaults();
         assert_eq!(run.predictor, "simulated");
         assert_eq!(
             (run.voxel.as_str(), run.max_side, run.seed),
-            ("0.05", 518, 0)
+            ("auto", 518, 0)
         );
         assert!(matches!(run.align, reconstruct::AlignArg::Ga));
         assert!(!run.no_propagation && run.perturb.is_none() && run.weights.is_none());
