@@ -6,6 +6,10 @@ pub enum SlrfError {
     TooFewViews(usize),
     #[error("all {0} usable views are at one point: footprints cannot be separated")]
     AllViewsAtOnePoint(usize),
+    /// A plan that cannot be right (mixed surveys, a wrong ground plane); the message says
+    /// why, with the numbers and the fix.
+    #[error("refusing to plan: {0}")]
+    Implausible(String),
     #[error("invalid setting: {0}")]
     Setting(String),
     #[error("output directory {path}: {message}")]

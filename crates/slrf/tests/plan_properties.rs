@@ -215,3 +215,57 @@ fn depth_footprints_from_depth_maps() {
         assert!((ca - cb).abs() < 0.1 * wb);
     }
 }
+
+#[test]
+fn a_ground_plane_at_the_cameras_is_refused_unless_forced() {
+    // What a survey without any height-above-ground tag used to get silently: the default
+    // ground at z = 0, the cameras' own height.
+    // GNSS noise puts two thirds of them a little below it.
+    let mut scene = grid_scene(200, 100.0);
+    for (i, v) in scene.views.iter_mut().enumerate() {
+        v.height_above_ground = None;
+        v.translation_prior.as_mut().unwrap().z = if i % 3 == 0 { 0.1 } else { -0.1 };
+    }
+    let err = plan_scene(&scene, &PlanSettings::default(), &|_, _| {})
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("133 of 200 views are not above the ground plane")
+            && err.contains("--ground-height"),
+        "{err}"
+    );
+    let given = PlanSettings {
+        ground_height: Some(-100.0),
+        ..Default::default()
+    };
+    let plan = plan_scene(&scene, &given, &|_, _| {}).unwrap();
+    assert!(plan.warnings.is_empty());
+    check_invariants(&plan, 200);
+    let forced = PlanSettings {
+        force: true,
+        ..Default::default()
+    };
+    let plan = plan_scene(&scene, &forced, &|_, _| {}).unwrap();
+    assert_eq!(plan.warnings.len(), 1);
+    assert!(
+        plan.warnings[0].contains("--force-plan"),
+        "{:?}",
+        plan.warnings
+    );
+}
+
+#[test]
+fn surveys_thousands_of_kilometres_apart_are_refused() {
+    let mut scene = grid_scene(120, 100.0);
+    for v in scene.views.iter_mut().skip(60) {
+        let t = v.translation_prior.as_mut().unwrap();
+        t.x += 2.5e6;
+    }
+    let err = plan_scene(&scene, &PlanSettings::default(), &|_, _| {})
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("2 groups") && err.contains("separate surveys"),
+        "{err}"
+    );
+}

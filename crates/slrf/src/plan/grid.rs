@@ -47,5 +47,6 @@ pub fn grid_scene(n: usize, altitude: f64) -> Scene {
         meta: SceneMeta::default(),
         views,
         notes: vec!["synthetic lawnmower grid (in memory)".into()],
+        warnings: Vec::new(),
     }
 }

@@ -7,6 +7,7 @@ pub mod footprint;
 pub mod grid;
 pub mod order;
 pub mod plot;
+pub mod sanity;
 pub mod seams;
 pub mod temporal;
 pub mod tree;
@@ -50,6 +51,10 @@ pub struct PlanSettings {
     pub neighbor_margin: f64,
     /// Overlap of temporal windows as a fraction of M.
     pub temporal_overlap: f64,
+    /// Plan even when a sanity check fails (mixed surveys, implausible ground): the message
+    /// becomes a warning of the plan.
+    #[serde(default)]
+    pub force: bool,
 }
 
 impl Default for PlanSettings {
@@ -62,6 +67,7 @@ impl Default for PlanSettings {
             ground_height: None,
             neighbor_margin: 0.0,
             temporal_overlap: 0.25,
+            force: false,
         }
     }
 }
@@ -161,6 +167,10 @@ pub struct Plan {
     pub chunks: Vec<PlanChunk>,
     /// Assumptions made (fallback field of view, unknown headings, …).
     pub notes: Vec<String>,
+    /// The scene's warnings (altitudes) and the sanity checks that failed but were overridden
+    /// (`force`): printed loudly.
+    #[serde(default)]
+    pub warnings: Vec<String>,
 }
 
 impl Plan {
@@ -176,6 +186,9 @@ struct RawChunk {
     core: Vec<usize>,
     seam: Vec<usize>,
 }
+
+/// The footprint note of a camera that finds no ground below it.
+const NOT_ABOVE_GROUND: &str = "camera is not above the ground plane";
 
 /// Ground height for prior-plane footprints, in the order of SPEC-SLRF §1.
 pub fn ground_height(scene: &Scene, user: Option<f64>) -> GroundHeight {
@@ -263,6 +276,20 @@ pub fn plan_scene(
         return Err(SlrfError::AllViewsAtOnePoint(used.len()));
     }
     let mut notes = Vec::new();
+    // The scene's own warnings (altitude drift, outliers) travel with the plan.
+    let mut warnings = scene.warnings.clone();
+    let mut refuse_or_warn = |msg: Option<String>| -> Result<(), SlrfError> {
+        match msg {
+            Some(m) if !settings.force => Err(SlrfError::Implausible(m)),
+            Some(m) => {
+                warnings.push(format!("{m} (planned anyway: --force-plan)"));
+                Ok(())
+            }
+            None => Ok(()),
+        }
+    };
+    let used_names: Vec<String> = used.iter().map(|&i| scene.views[i].name.clone()).collect();
+    refuse_or_warn(sanity::check_single_survey(&centres, &used_names))?;
     let ground = ground_height(scene, settings.ground_height);
     notes.push(format!(
         "ground height {:.3} m (source: {:?})",
@@ -284,7 +311,7 @@ pub fn plan_scene(
                         Some(f) => (f, None),
                         None => (
                             Footprint::point(c.x, c.y),
-                            Some("camera is not above the ground plane".to_string()),
+                            Some(NOT_ABOVE_GROUND.to_string()),
                         ),
                     },
                     None => match heading_free_nadir_footprint(c, &k, ground.value) {
@@ -297,7 +324,7 @@ pub fn plan_scene(
                         ),
                         None => (
                             Footprint::point(c.x, c.y),
-                            Some("camera is not above the ground plane".to_string()),
+                            Some(NOT_ABOVE_GROUND.to_string()),
                         ),
                     },
                 }
@@ -327,6 +354,30 @@ pub fn plan_scene(
             fs.fallback_hfov_deg
         ));
     }
+    let not_above = results
+        .iter()
+        .filter(|(_, n)| n.as_deref().is_some_and(|n| n.contains(NOT_ABOVE_GROUND)))
+        .count();
+    let above_ground: Vec<Option<f64>> = used
+        .iter()
+        .map(|&i| scene.views[i].height_above_ground)
+        .collect();
+    // Depth footprints do not use the plane unless they fall back to it.
+    let plane_used = fs.mode == FootprintMode::PriorPlane || not_above > 0;
+    refuse_or_warn(
+        plane_used
+            .then(|| {
+                sanity::check_ground(
+                    &ground,
+                    &sanity::GroundEvidence {
+                        centres: &centres,
+                        above_ground: &above_ground,
+                        not_above,
+                    },
+                )
+            })
+            .flatten(),
+    )?;
     let mut note_counts: std::collections::BTreeMap<&str, usize> = Default::default();
     for (_, n) in &results {
         if let Some(n) = n {
@@ -492,6 +543,7 @@ pub fn plan_scene(
         views,
         chunks,
         notes,
+        warnings,
     })
 }
 

@@ -5,8 +5,13 @@ use super::Plan;
 use geoff3d_io::raster::{category_colour, Canvas};
 use std::path::Path;
 
-/// Draw the plan, north up, longest side `size` pixels.
+/// Sizes a plan picture may have (longest side, pixels): below, nothing is legible; above,
+/// the canvas alone needs gigabytes.
+pub const PLOT_SIZE_RANGE: std::ops::RangeInclusive<u32> = 200..=8000;
+
+/// Draw the plan, north up, longest side `size` pixels (clamped to [`PLOT_SIZE_RANGE`]).
 pub fn render_plan(plan: &Plan, size: u32) -> Canvas {
+    let size = size.clamp(*PLOT_SIZE_RANGE.start(), *PLOT_SIZE_RANGE.end());
     let mut lo = [f64::INFINITY; 2];
     let mut hi = [f64::NEG_INFINITY; 2];
     for v in plan.views.iter().filter(|v| v.used) {

@@ -78,5 +78,6 @@ pub fn scene_from_files(dir: &Path, names: &[String]) -> Scene {
         meta,
         views,
         notes: Vec::new(),
+        warnings: Vec::new(),
     }
 }
