@@ -18,6 +18,7 @@ use geoff3d_core::{Pinhole, Vec3};
 use geoff3d_io::chunk_artifact::{
     ArtifactMeta, ArtifactView, ArtifactViewMeta, ChunkArtifact, ARTIFACT_VERSION,
 };
+use geoff3d_io::depth::resize_nearest;
 use geoff3d_io::rgb::read_rgb_at;
 use geoff3d_io::Scene;
 use rayon::prelude::*;
@@ -91,10 +92,26 @@ pub fn intrinsics_policy(scene: &Scene, plan: &Plan, caps: &Capabilities) -> Int
     }
 }
 
-/// Working size of a scene view.
-pub fn view_working_size(scene: &Scene, i: usize, max_side: u32) -> (u32, u32) {
-    let v = &scene.views[i];
-    working_size(v.width, v.height, max_side, PATCH)
+/// One working size for every view of a chunk (the networks take one size per pass): the
+/// working size of the chunk's most common image size (ties: the larger image, then the
+/// earlier view). Views of other sizes are resized to it, their intrinsics scaled per axis.
+pub fn chunk_working_size(scene: &Scene, views: &[usize], max_side: u32) -> (u32, u32) {
+    let mut counts: Vec<((u32, u32), usize)> = Vec::new();
+    for &i in views {
+        let size = (scene.views[i].width, scene.views[i].height);
+        match counts.iter_mut().find(|(s, _)| *s == size) {
+            Some((_, n)) => *n += 1,
+            None => counts.push((size, 1)),
+        }
+    }
+    // `max_by_key` keeps the last maximum: iterate in reverse so the earliest size wins ties.
+    let (w, h) = counts
+        .iter()
+        .rev()
+        .max_by_key(|((w, h), n)| (*n, *w as u64 * *h as u64))
+        .map(|(s, _)| *s)
+        .unwrap_or((0, 0));
+    working_size(w, h, max_side, PATCH)
 }
 
 /// De-normalised views and their frame, or why the chunk failed.
@@ -134,6 +151,7 @@ impl InferContext<'_> {
         views: &[usize],
         state: &InferState,
     ) -> Result<(ChunkInput, usize, bool), String> {
+        // Views of another size than the chunk's are resized to it (see chunk_working_size).
         let caps = self.predictor.capabilities();
         let priors: Vec<Vec3> = views
             .iter()
@@ -147,9 +165,9 @@ impl InferContext<'_> {
         let mut n_depth = 0;
         let mut with_k = false;
         let mut cviews = Vec::with_capacity(views.len());
+        let (w, h) = chunk_working_size(self.scene, views, self.settings.max_side);
         for (pos, &i) in views.iter().enumerate() {
             let v = &self.scene.views[i];
-            let (w, h) = view_working_size(self.scene, i, self.settings.max_side);
             if v.width == 0 || v.height == 0 {
                 return Err(format!("view {}: image size unknown", v.name));
             }
@@ -170,22 +188,27 @@ impl InferContext<'_> {
                 IntrinsicsPolicy::NotGiven => None,
             };
             with_k |= intrinsics.is_some();
-            let depth_prior =
-                match (&state.cache, caps.depth_prior) {
-                    (Some(cache), true) => cache
-                        .get(i)
-                        .filter(|d| (d.width, d.height) == (w, h))
-                        .map(|d| {
-                            n_depth += 1;
-                            let inv = (1.0 / norm.scale.max(1e-8)) as f32;
-                            Map2 {
-                                width: w,
-                                height: h,
-                                data: d.data.iter().map(|&z| z * inv).collect(),
-                            }
-                        }),
-                    _ => None,
-                };
+            let depth_prior = match (&state.cache, caps.depth_prior) {
+                (Some(cache), true) => cache.get(i).map(|d| {
+                    n_depth += 1;
+                    // z-depth does not change when an image is resized (same camera,
+                    // scaled intrinsics): a map cached at another size is resampled.
+                    let resized;
+                    let d = if (d.width, d.height) == (w, h) {
+                        d
+                    } else {
+                        resized = resize_nearest(d, w, h);
+                        &resized
+                    };
+                    let inv = (1.0 / norm.scale.max(1e-8)) as f32;
+                    Map2 {
+                        width: w,
+                        height: h,
+                        data: d.data.iter().map(|&z| z * inv).collect(),
+                    }
+                }),
+                _ => None,
+            };
             cviews.push(ChunkView {
                 name: v.name.clone(),
                 scene_index: i,
@@ -332,6 +355,20 @@ pub fn run_chunks(ctx: &InferContext, progress: &(dyn Fn(&Progress) + Sync)) -> 
             io_seconds += t0.elapsed().as_secs_f64();
         }
         if artifact.is_none() {
+            let (w, h) = chunk_working_size(ctx.scene, views, ctx.settings.max_side);
+            let resized = views
+                .iter()
+                .filter(|&&i| {
+                    let v = &ctx.scene.views[i];
+                    working_size(v.width, v.height, ctx.settings.max_side, PATCH) != (w, h)
+                })
+                .count();
+            if resized > 0 {
+                state.notes.push(format!(
+                    "chunk {}: {resized} views of another image size resized to the chunk's {w}×{h} (intrinsics scaled per axis)",
+                    chunk.id
+                ));
+            }
             match ctx.build_input(chunk, views, &state) {
                 Err(e) => error = Some(e),
                 Ok((input, n_depth, with_k)) => {

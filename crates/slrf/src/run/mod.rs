@@ -3,6 +3,7 @@
 //! Every stage reads what the previous one wrote to `OUT/chunks/`, so a run that resumes from
 //! the artifacts produces byte-identical outputs.
 
+pub mod decode_check;
 pub mod depth_cache;
 pub mod infer;
 pub mod memory;
@@ -164,6 +165,26 @@ const RUN_FILES: [&str; 7] = [
     "chunks",
 ];
 
+/// Whether `out` holds (part of) a run: an output file, or a chunk artifact. A `chunks/` with
+/// nothing but the manifest and temporary files is what a run that failed before its first
+/// chunk leaves: it holds no work, so the same command may start again without `--force`.
+fn holds_run(out: &Path) -> bool {
+    if RUN_FILES
+        .iter()
+        .filter(|f| **f != "chunks")
+        .any(|f| out.join(f).exists())
+    {
+        return true;
+    }
+    let Ok(entries) = std::fs::read_dir(out.join("chunks")) else {
+        return out.join("chunks").exists();
+    };
+    entries.flatten().any(|e| {
+        let name = e.file_name().to_string_lossy().into_owned();
+        name != MANIFEST && !name.ends_with(geoff3d_io::atomic::TEMP_SUFFIX)
+    })
+}
+
 /// Check (and with `Force`, clear) the output directory; returns whether to resume.
 pub fn prepare_output(
     out: &Path,
@@ -174,7 +195,7 @@ pub fn prepare_output(
 ) -> Result<bool, SlrfError> {
     let chunks = out.join("chunks");
     let manifest_path = chunks.join(MANIFEST);
-    let has_run = RUN_FILES.iter().any(|f| out.join(f).exists());
+    let has_run = holds_run(out);
     let err = |m: String| SlrfError::Output {
         path: out.to_path_buf(),
         message: m,
@@ -194,9 +215,14 @@ pub fn prepare_output(
             }
         }
         OutputMode::Fresh if has_run => {
-            return Err(err(
-                "holds another run; pass --resume to continue it or --force to replace it".into(),
-            ));
+            let what = if out.join("report.json").exists() {
+                "holds a finished run"
+            } else {
+                "holds a run that did not finish"
+            };
+            return Err(err(format!(
+                "{what}; pass --resume to continue it or --force to replace it"
+            )));
         }
         OutputMode::Resume if manifest_path.exists() => {
             let text = std::fs::read_to_string(&manifest_path)
@@ -617,4 +643,31 @@ pub fn reconstruct(
     });
     report::write(&req.out.join("report.json"), &report)?;
     Ok(report)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_run_that_failed_before_its_first_chunk_does_not_block_the_next() {
+        let dir = tempfile::tempdir().unwrap();
+        let out = dir.path();
+        // What a run leaves when every chunk failed: the manifest and a stray temporary file.
+        std::fs::create_dir_all(out.join("chunks")).unwrap();
+        std::fs::write(out.join("chunks").join(MANIFEST), "{}").unwrap();
+        std::fs::write(out.join("chunks/chunk_00000.safetensors.1.partial"), "x").unwrap();
+        assert!(!holds_run(out));
+        assert!(prepare_output(out, OutputMode::Fresh, "fp", "p", 1).is_ok());
+        // One finished chunk is work: refused without --resume/--force, and the message says so.
+        std::fs::write(out.join("chunks/chunk_00000.safetensors"), "x").unwrap();
+        assert!(holds_run(out));
+        let err = prepare_output(out, OutputMode::Fresh, "fp", "p", 1)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("did not finish") && err.contains("--resume") && err.contains("--force"),
+            "{err}"
+        );
+    }
 }
