@@ -19,7 +19,8 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
-    /// Run the whole product on a built-in simulated survey (and plan the real example images).
+    /// Run the whole product on a built-in simulated survey (and plan the real example images);
+    /// about ten seconds once built, outputs in target/geoff3d-demo.
     Demo(commands::demo::DemoArgs),
     /// Read a scene and plan its SLRF chunks (footprints, tree, seams, order).
     Plan(commands::plan::PlanArgs),

@@ -156,6 +156,16 @@ fn network_predictor_runs_end_to_end_with_tiny_weights() {
     let dir = tempfile::tempdir().unwrap();
     let scene = dir.path().join("scene");
     synth(&scene, 16, 112, 84);
+    // One picture lost: its file reads, but every pixel is the same grey.
+    let mut images: Vec<_> = std::fs::read_dir(scene.join("images"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
+    images.sort();
+    image::RgbImage::from_pixel(112, 84, image::Rgb([128, 128, 128]))
+        .save(&images[5])
+        .unwrap();
+    let lost = images[5].file_name().unwrap().to_string_lossy().to_string();
     let fixture = shared().join("fixtures/model/geoff3d_tiny");
     let out = dir.path().join("rec");
     let stdout = ok(&geoff3d()
@@ -185,7 +195,13 @@ fn network_predictor_runs_end_to_end_with_tiny_weights() {
     );
     let cams: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("cameras.json")).unwrap()).unwrap();
-    assert_eq!(cams["cameras"].as_array().unwrap().len(), 16);
+    // Excluded at decode time, with the reason in the summary.
+    assert!(
+        stdout.contains(&format!("excluded {lost}: image cannot be used"))
+            && stdout.contains("same colour"),
+        "{stdout}"
+    );
+    assert_eq!(cams["cameras"].as_array().unwrap().len(), 15);
 }
 
 #[test]
@@ -236,4 +252,98 @@ fn demo_runs_and_evaluates() {
         .output()
         .unwrap();
     assert!(!r.status.success() && foreign.join("keep.txt").exists());
+}
+
+#[test]
+fn flags_are_validated_with_messages_that_say_what_is_expected() {
+    let dir = tempfile::tempdir().unwrap();
+    let scene = dir.path().join("scene");
+    synth(&scene, 20, 64, 48);
+    let stderr = |o: &Output| String::from_utf8_lossy(&o.stderr).to_string();
+    // Out of range or nonsensical values: refused by the parser, never a panic.
+    for (flags, expected) in [
+        (vec!["--max-points", "0"], "--max-points"),
+        (vec!["--predictor", "simulated:bogus"], "`anchored`, `free`"),
+    ] {
+        let out = reconstruct(&scene, &dir.path().join("o"), &flags);
+        let err = stderr(&out);
+        assert!(!out.status.success(), "{flags:?}");
+        assert!(
+            err.contains(expected) && !err.contains("panicked"),
+            "{flags:?}: {err}"
+        );
+    }
+    let plan = |args: &[&str]| {
+        geoff3d()
+            .arg("plan")
+            .arg(shared().join("data/mirafiori/images"))
+            .arg("--out")
+            .arg(dir.path().join("p.json"))
+            .args(args)
+            .output()
+            .unwrap()
+    };
+    let out = plan(&["--max-views", "1"]);
+    assert!(
+        !out.status.success() && stderr(&out).contains("at least 2"),
+        "{}",
+        stderr(&out)
+    );
+    for size in ["10", "100000"] {
+        let out = plan(&["--plot", "x.png", "--plot-size", size]);
+        assert!(
+            !out.status.success() && stderr(&out).contains("200..=8000"),
+            "{}",
+            stderr(&out)
+        );
+    }
+    // Negative numbers as separate arguments.
+    ok(&plan(&["--ground-height", "-44"]));
+    ok(&plan(&["--origin", "-33.8,151.2,10", "--force-plan"]));
+}
+
+#[test]
+fn plain_progress_lines_exclusions_and_a_clean_resume_summary() {
+    let dir = tempfile::tempdir().unwrap();
+    let scene = dir.path().join("scene");
+    synth(&scene, 40, 64, 48);
+    std::fs::write(scene.join("images/zz_broken.png"), b"not a png").unwrap();
+    let out_dir = dir.path().join("rec");
+    let run = |extra: &[&str]| {
+        geoff3d()
+            .env("GEOFF3D_PROGRESS_SECS", "0")
+            .arg("reconstruct")
+            .arg(&scene)
+            .arg("--out")
+            .arg(&out_dir)
+            .args(["--max-views", "10"])
+            .args(extra)
+            .output()
+            .unwrap()
+    };
+    let first = run(&[]);
+    let stdout = ok(&first);
+    let stderr = String::from_utf8_lossy(&first.stderr);
+    // Not a terminal: plain lines per stage, with counts and an ETA.
+    for want in [
+        "[scanning] started",
+        "[inference] started",
+        "chunks (",
+        "ETA",
+        "[inference] done",
+        "[export] done",
+    ] {
+        assert!(stderr.contains(want), "{want:?} missing from:\n{stderr}");
+    }
+    // The excluded file and its reason are in the summary, not only in report.json.
+    assert!(
+        stdout.contains("excluded zz_broken.png: cannot read image"),
+        "{stdout}"
+    );
+    // A fully resumed run has no predictor time, and says so without a "-0.0".
+    let again = ok(&run(&["--resume"]));
+    assert!(
+        again.contains("resumed") && !again.contains("-0.0"),
+        "{again}"
+    );
 }

@@ -184,6 +184,14 @@ impl Profile {
             "free" => Ok(Self::free()),
             path => {
                 let p = Path::new(path);
+                if !p.is_file() {
+                    return Err(SynthError::Profile {
+                        source_name: path.to_string(),
+                        message: "not a built-in profile (`anchored`, `free`) and no such profile \
+                                  file (a TOML file with the error terms, see docs/synthetic.md)"
+                            .into(),
+                    });
+                }
                 let text = std::fs::read_to_string(p).map_err(|e| SynthError::io(p, e))?;
                 let name = p
                     .file_stem()
@@ -341,6 +349,8 @@ mod tests {
             .to_string();
         assert!(err.contains("depth.bias_sigma"), "{err}");
         assert!(Profile::from_toml_str("base = \"other\"\n", "b").is_err());
+        let err = Profile::load("bogus").unwrap_err().to_string();
+        assert!(err.contains("`anchored`, `free`"), "{err}");
         assert!(Profile::load("/nonexistent/profile.toml").is_err());
     }
 }

@@ -107,7 +107,6 @@ fn run_options(seed: u64, align: AlignArg, propagation: bool) -> RunOptions {
         no_propagation: !propagation,
         seed,
         perturb: Some(PerturbArg::Paper),
-        voxel: "auto".into(),
         ..flag_defaults()
     }
 }

@@ -1,4 +1,4 @@
-//! `geoff3d demo`: the whole product on a fresh machine in about a minute. A built-in
+//! `geoff3d demo`: the whole product on a fresh machine in about ten seconds. A built-in
 //! simulated block survey is generated, reconstructed with the simulated predictor (prior noise
 //! as in the paper), evaluated against its ground truth, and drawn (top view by height, side
 //! profile along the flight axis); then the real drone images of the example survey are read
@@ -29,17 +29,20 @@ const MARKER: &str = "geoff3d-demo.txt";
 
 #[derive(Args, Debug)]
 pub struct DemoArgs {
-    /// Output directory (replaced if an earlier demo wrote it).
-    #[arg(long, default_value = "geoff3d-demo")]
+    /// Output directory (replaced if an earlier demo wrote it); the default is inside the
+    /// git-ignored build folder `target/`.
+    #[arg(long, default_value = "target/geoff3d-demo")]
     pub out: PathBuf,
     /// Views of the simulated block survey.
     #[arg(long, default_value_t = 150)]
     pub views: usize,
-    /// Image size of the simulated survey (reduced so the demo takes about a minute).
+    /// Image width of the simulated survey in pixels (reduced so the demo takes seconds).
     #[arg(long, default_value_t = 320)]
     pub width: u32,
+    /// Image height of the simulated survey in pixels.
     #[arg(long, default_value_t = 240)]
     pub height: u32,
+    /// Seed of the simulated scene, the prior noise and the predictor's errors.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Real drone images to import and plan after the simulation (skipped when absent).
@@ -123,14 +126,13 @@ pub fn run(args: DemoArgs) -> Result<()> {
         scene_dir.display()
     );
 
-    // `geoff3d plan` / `geoff3d reconstruct` defaults, with the demo's predictor, seed,
-    // perturbation and voxel.
+    // `geoff3d plan` / `geoff3d reconstruct` defaults, with the demo's predictor, seed and
+    // perturbation.
     let plan_opts: PlanOptions = flag_defaults();
     let run_opts = RunOptions {
         predictor: "simulated:anchored".into(),
         seed: args.seed,
         perturb: Some(PerturbArg::Paper),
-        voxel: "auto".into(),
         ..flag_defaults()
     };
     let report = reconstruct_scene(&scene_dir, &rec, &plan_opts, &run_opts, OutputMode::Force)?;
@@ -160,7 +162,7 @@ pub fn run(args: DemoArgs) -> Result<()> {
             "4/4 real drone images: EXIF/XMP import and plan of {}",
             args.images.display()
         );
-        let scene = load_scene_with_progress(&args.images, None)?;
+        let scene = load_scene_with_progress(&args.images, &plan_opts)?;
         let plan = plan_with_progress(&scene, &plan_opts.settings())?;
         print!("{}", plan_summary(&scene, &plan));
         let plan_path = args.out.join("real_plan.json");
@@ -175,6 +177,15 @@ pub fn run(args: DemoArgs) -> Result<()> {
             args.images.display()
         );
     }
-    println!("demo finished in {:.1} s", started.elapsed().as_secs_f64());
+    println!(
+        "demo finished in {:.1} s; every output is in {} ({}; --out DIR to choose another)",
+        started.elapsed().as_secs_f64(),
+        args.out.display(),
+        if args.out.starts_with("target") {
+            "inside the git-ignored build folder"
+        } else {
+            "replaced by the next demo"
+        }
+    );
     Ok(())
 }

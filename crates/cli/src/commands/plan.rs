@@ -5,7 +5,7 @@ use anyhow::{Context, Result};
 use clap::{Args, ValueEnum};
 use geoff3d_core::stats::median;
 use geoff3d_core::Geodetic;
-use geoff3d_io::scene::{Frame, LoadOptions, Scene, SceneKind};
+use geoff3d_io::scene::{AltitudeFrom, Frame, LoadOptions, Scene, SceneKind};
 use geoff3d_slrf::plan::footprint::FootprintMode;
 use geoff3d_slrf::plan::plot::save_plan_plot;
 use geoff3d_slrf::plan::{plan_scene, Pipeline, Plan, PlanSettings};
@@ -19,6 +19,14 @@ pub enum FootprintArg {
 }
 
 #[derive(Clone, Copy, Debug, ValueEnum)]
+pub enum AltitudeFromArg {
+    /// The GNSS altitude as the images (or priors.csv) give it.
+    Gnss,
+    /// Take-off height + each image's relative altitude (immune to GNSS altitude drift).
+    Relative,
+}
+
+#[derive(Clone, Copy, Debug, ValueEnum)]
 pub enum PipelineArg {
     Hierarchical,
     Temporal,
@@ -27,8 +35,8 @@ pub enum PipelineArg {
 /// Options shared by every command that plans (plan, reconstruct).
 #[derive(Args, Clone, Debug)]
 pub struct PlanOptions {
-    /// Most views per chunk (M); core views per chunk are at most ⌊0.7·M⌋.
-    #[arg(long, default_value_t = 30)]
+    /// Most views per chunk (M, at least 2); core views per chunk are at most ⌊0.7·M⌋.
+    #[arg(long, default_value_t = 30, value_parser = parse_max_views)]
     pub max_views: usize,
     /// How view footprints are found: pose priors on a ground plane, or the scene's depth maps.
     #[arg(long, value_enum, default_value = "prior-plane")]
@@ -38,15 +46,23 @@ pub struct PlanOptions {
     pub pipeline: PipelineArg,
     /// Ground height in the scene frame (m) for prior-plane footprints [default: from the
     /// relative altitude, scene.json, or the depth maps; else 0].
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true, value_parser = parse_finite)]
     pub ground_height: Option<f64>,
     /// Smallest leaf the tree splits into.
     #[arg(long, default_value_t = 8)]
     pub min_chunk_size: usize,
     /// Origin of the local ENU frame as LAT,LON,H (degrees, degrees, metres) [default:
     /// scene.json's, else the first usable view's position].
-    #[arg(long, value_parser = parse_origin)]
+    #[arg(long, value_parser = parse_origin, allow_hyphen_values = true)]
     pub origin: Option<Geodetic>,
+    /// Which altitude the position priors use: the GNSS altitude, or take-off height +
+    /// relative altitude (when the GNSS altitude drifts; needs a relative altitude per image).
+    #[arg(long, value_enum, default_value = "gnss")]
+    pub altitude_from: AltitudeFromArg,
+    /// Plan even when a sanity check fails (views of surveys far apart, a ground plane the
+    /// cameras are not above): the problem is then printed as a warning.
+    #[arg(long)]
+    pub force_plan: bool,
 }
 
 impl PlanOptions {
@@ -59,6 +75,7 @@ impl PlanOptions {
                 PipelineArg::Temporal => Pipeline::Temporal,
             },
             ground_height: self.ground_height,
+            force: self.force_plan,
             ..Default::default()
         };
         s.footprints.mode = match self.footprints {
@@ -66,6 +83,25 @@ impl PlanOptions {
             FootprintArg::Depth => FootprintMode::Depth,
         };
         s
+    }
+}
+
+fn parse_max_views(s: &str) -> std::result::Result<usize, String> {
+    let m: usize = s
+        .trim()
+        .parse()
+        .map_err(|_| format!("{s:?} is not a whole number"))?;
+    if m < 2 {
+        return Err(format!("must be at least 2 views per chunk (got {m})"));
+    }
+    Ok(m)
+}
+
+/// A finite number (NaN and infinities are refused).
+pub fn parse_finite(s: &str) -> std::result::Result<f64, String> {
+    match s.trim().parse::<f64>() {
+        Ok(x) if x.is_finite() => Ok(x),
+        _ => Err(format!("{s:?} is not a finite number")),
     }
 }
 
@@ -104,38 +140,46 @@ pub struct PlanArgs {
     /// Also draw the plan as a PNG (footprints, camera centres, chunks and their order).
     #[arg(long)]
     pub plot: Option<PathBuf>,
-    /// Longest side of the plot in pixels.
-    #[arg(long, default_value_t = 1600)]
+    /// Longest side of the plot in pixels (200–8000).
+    #[arg(long, default_value_t = 1600, value_parser = clap::value_parser!(u32).range(200..=8000))]
     pub plot_size: u32,
 }
 
 /// Read a scene with a progress bar over its image headers.
-pub fn load_scene_with_progress(path: &Path, origin: Option<Geodetic>) -> Result<Scene> {
-    let bar = progress::bar(0, "scanning");
-    let scene =
-        geoff3d_io::scene::load_scene_with(path, &LoadOptions { origin }, &|done, total| {
-            bar.set_length(total as u64);
-            bar.set_position(done as u64);
-        })
-        .with_context(|| format!("cannot read scene {}", path.display()))?;
-    bar.finish_and_clear();
+pub fn load_scene_with_progress(path: &Path, opts: &PlanOptions) -> Result<Scene> {
+    let stage = progress::Stage::new("scanning", "images", 0);
+    let load = LoadOptions {
+        origin: opts.origin,
+        altitude_from: match opts.altitude_from {
+            AltitudeFromArg::Gnss => AltitudeFrom::Gnss,
+            AltitudeFromArg::Relative => AltitudeFrom::Relative,
+        },
+    };
+    let scene = geoff3d_io::scene::load_scene_with(path, &load, &|done, total| {
+        stage.update(done as u64, total as u64)
+    })
+    .with_context(|| format!("cannot read scene {}", path.display()))?;
+    stage.finish();
+    // The scene's warnings are printed with the plan's (plan_with_progress), which carries them.
     Ok(scene)
 }
 
-/// Plan a loaded scene with a progress bar over its footprints.
+/// Plan a loaded scene with a progress bar over its footprints; its warnings go to stderr.
 pub fn plan_with_progress(scene: &Scene, settings: &PlanSettings) -> Result<Plan> {
-    let bar = progress::bar(0, "footprints");
+    let stage = progress::Stage::new("footprints", "views", 0);
     let plan = plan_scene(scene, settings, &|done, total| {
-        bar.set_length(total as u64);
-        bar.set_position(done as u64);
+        stage.update(done as u64, total as u64)
     })
     .with_context(|| format!("cannot plan scene {}", scene.root.display()))?;
-    bar.finish_and_clear();
+    stage.finish();
+    for w in &plan.warnings {
+        eprintln!("warning: {w}");
+    }
     Ok(plan)
 }
 
 pub fn run(args: PlanArgs) -> Result<()> {
-    let scene = load_scene_with_progress(&args.scene, args.options.origin)?;
+    let scene = load_scene_with_progress(&args.scene, &args.options)?;
     report_exclusions_if_unplannable(&scene);
     let plan = plan_with_progress(&scene, &args.options.settings())?;
     print!("{}", summary(&scene, &plan));

@@ -81,15 +81,16 @@ pub struct RunOptions {
     /// Perturb the priors (benchmarks whose priors are exact).
     #[arg(long, value_enum)]
     pub perturb: Option<PerturbArg>,
-    /// Voxel edge of the fusion in metres, or `auto` (2× the median ground sampling distance).
-    #[arg(long, default_value = "0.05")]
+    /// Voxel edge of the fusion in metres, or `auto` (2× the median ground sampling distance
+    /// of the working resolution, so the cloud's density follows the imagery).
+    #[arg(long, default_value = "auto")]
     pub voxel: String,
     /// What a voxel keeps.
     #[arg(long, value_enum, default_value = "most-confident")]
     pub voxel_keep: KeepArg,
-    /// Random cap on the fused cloud (previews).
-    #[arg(long)]
-    pub max_points: Option<usize>,
+    /// Random cap on the fused cloud (previews); at least 1.
+    #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
+    pub max_points: Option<u64>,
     /// Longest side of the working resolution (rounded down to multiples of 14).
     #[arg(long, default_value_t = 518)]
     pub max_side: u32,
@@ -152,7 +153,7 @@ impl RunOptions {
             KeepArg::MostConfident => VoxelKeep::MostConfident,
             KeepArg::WeightedMean => VoxelKeep::WeightedMean,
         };
-        s.fusion.max_points = self.max_points;
+        s.fusion.max_points = self.max_points.map(|m| m as usize);
         Ok(s)
     }
 
@@ -164,14 +165,22 @@ impl RunOptions {
         };
         match name {
             "simulated" => {
-                let profile = geoff3d_synth::profile::Profile::load(arg.unwrap_or("anchored"))?;
-                let p = geoff3d_synth::simulated::SimulatedPredictor::new(scene, profile).with_context(|| {
-                    format!(
-                        "the simulated predictor needs ground truth (cams/ and depth/) for every view of {}; \
-                         for real images use --predictor geoff3d --weights FILE",
-                        scene.root.display()
-                    )
-                })?;
+                let spec = arg.unwrap_or("anchored");
+                let profile = geoff3d_synth::profile::Profile::load(spec)
+                    .with_context(|| format!("--predictor simulated:{spec}"))?;
+                let p = geoff3d_synth::simulated::SimulatedPredictor::new(scene, profile).map_err(
+                    |e| match e {
+                        geoff3d_synth::SynthError::MissingGroundTruth { name, message } => {
+                            anyhow::anyhow!(
+                                "the simulated predictor replays a scene's ground truth (cams/ and depth/ for \
+                                 every view), and {} has none (view {name}: {message}); for real images use \
+                                 --predictor geoff3d --weights FILE",
+                                scene.root.display()
+                            )
+                        }
+                        other => other.into(),
+                    },
+                )?;
                 Ok(Box::new(p))
             }
             "geoff3d" | "pi3x" | "pi3" => {
@@ -185,12 +194,20 @@ impl RunOptions {
                     .as_deref()
                     .map(geoff3d_model::ModelConfig::from_preset_or_file)
                     .transpose()?;
-                Ok(geoff3d_model::predictor::load_predictor(
-                    variant,
-                    w,
-                    config,
-                    &self.device,
-                )?)
+                let given_config = config.is_some();
+                geoff3d_model::predictor::load_predictor(variant, w, config, &self.device).map_err(
+                    |e| {
+                        let hint = match &e {
+                            geoff3d_model::ModelError::Weights { .. } if !given_config => format!(
+                                "; the weights do not fit the full-size {name} network: if they are of a \
+                                 smaller configuration (a test fixture, a small trained network), pass its \
+                                 config with --model-config CONFIG.json"
+                            ),
+                            _ => String::new(),
+                        };
+                        anyhow::anyhow!("{e}{hint}")
+                    },
+                )
             }
             other => {
                 bail!("unknown predictor {other:?}: use simulated[:PROFILE], geoff3d, pi3x or pi3")
@@ -208,7 +225,7 @@ pub fn reconstruct_scene(
     mode: OutputMode,
 ) -> Result<RunReport> {
     let t0 = Instant::now();
-    let mut scene = load_scene_with_progress(scene_path, plan_opts.origin)?;
+    let mut scene = load_scene_with_progress(scene_path, plan_opts)?;
     let t_load = t0.elapsed().as_secs_f64();
     report_exclusions_if_unplannable(&scene);
     let settings = run.settings()?;
@@ -222,6 +239,9 @@ pub fn reconstruct_scene(
         extra.insert("perturbation".into(), serde_json::to_value(summary)?);
     }
     let predictor = run.predictor(&scene)?;
+    if predictor.capabilities().needs_images {
+        exclude_undecodable_with_progress(&mut scene);
+    }
     let t1 = Instant::now();
     let plan = plan_with_progress(&scene, &plan_opts.settings())?;
     let t_plan = t1.elapsed().as_secs_f64();
@@ -243,26 +263,54 @@ pub fn reconstruct_scene(
         ],
         report_extra: extra,
     };
-    let bar = progress::bar(0, "chunks");
+    let stages = progress::Stages::default();
     let on_progress = |p: &Progress| match p {
-        Progress::Stage(s) => bar.set_message(s.to_string()),
+        Progress::Stage(s) => {
+            let unit = if *s == "inference" { "chunks" } else { "" };
+            stages.start(s, unit, 0)
+        }
         Progress::Chunk {
             done,
             total,
             views_done,
             views_total,
             ..
-        } => {
-            bar.set_length(*views_total as u64);
-            bar.set_position(*views_done as u64);
-            bar.set_message(format!("chunk {done}/{total}"));
-        }
+        } => stages.update(
+            *done as u64,
+            *total as u64,
+            Some(&format!("{views_done}/{views_total} chunk views")),
+        ),
     };
-    let report = reconstruct(&req, &on_progress)
-        .with_context(|| format!("reconstructing {}", scene_path.display()))?;
-    bar.finish_and_clear();
+    let report = reconstruct(&req, &on_progress);
+    stages.finish();
+    let report = report.with_context(|| format!("reconstructing {}", scene_path.display()))?;
     Ok(report)
 }
+
+/// Decode every used image once and exclude those that cannot be decoded or hold no picture
+/// (all one colour), so a corrupt file is reported as an exclusion instead of failing a chunk.
+fn exclude_undecodable_with_progress(scene: &mut Scene) {
+    let stage = progress::Stage::new("decoding", "images", 0);
+    let excluded = geoff3d_slrf::run::decode_check::exclude_undecodable(scene, &|done, total| {
+        stage.update(done as u64, total as u64)
+    });
+    stage.finish();
+    if excluded > 0 {
+        eprintln!("warning: {excluded} images cannot be used as pictures and are excluded (reasons below)");
+    }
+}
+
+/// Seconds for a summary: never "-0.0".
+fn secs(x: f64) -> f64 {
+    if x.abs() < 0.05 {
+        0.0
+    } else {
+        x
+    }
+}
+
+/// Excluded views listed by name in the summary (all of them are in report.json).
+const EXCLUSIONS_SHOWN: usize = 20;
 
 /// A short human summary of a run.
 pub fn summary(r: &RunReport, out: &Path) -> String {
@@ -287,17 +335,27 @@ pub fn summary(r: &RunReport, out: &Path) -> String {
         r.voxel_m,
         c.fused_input_points,
         c.cameras_written,
-        t.inference,
-        t.predictor,
-        t.alignment,
-        t.fusion,
-        t.export,
+        secs(t.inference),
+        secs(t.predictor),
+        secs(t.alignment),
+        secs(t.fusion),
+        secs(t.export),
     );
     if let Some(b) = r.peak_rss_bytes {
         s.push_str(&format!(
             "; peak RSS {:.2} GiB",
             b as f64 / (1u64 << 30) as f64
         ));
+    }
+    for (i, e) in r.excluded_views.iter().enumerate() {
+        if i == EXCLUSIONS_SHOWN {
+            s.push_str(&format!(
+                "\n… and {} more excluded views (see report.json)",
+                r.excluded_views.len() - EXCLUSIONS_SHOWN
+            ));
+            break;
+        }
+        s.push_str(&format!("\nexcluded {}: {}", e.name, e.reason));
     }
     for f in &r.failed_chunks {
         s.push_str(&format!(
@@ -315,7 +373,47 @@ pub fn summary(r: &RunReport, out: &Path) -> String {
     s
 }
 
+/// The command line that resumes this run: the same arguments with `--resume` instead of
+/// `--force` (quoted for a POSIX shell where needed).
+pub fn resume_command(args: &[String]) -> String {
+    let quote = |a: &str| {
+        if !a.is_empty()
+            && a.chars()
+                .all(|c| c.is_ascii_alphanumeric() || "-_./:=,+@%".contains(c))
+        {
+            a.to_string()
+        } else {
+            format!("'{}'", a.replace('\'', "'\\''"))
+        }
+    };
+    let mut out: Vec<String> = args
+        .iter()
+        .filter(|a| a.as_str() != "--force")
+        .map(|a| quote(a))
+        .collect();
+    if !args.iter().any(|a| a == "--resume") {
+        out.push("--resume".into());
+    }
+    out.join(" ")
+}
+
+/// On Ctrl-C: chunk artifacts are written atomically, so everything finished so far is kept;
+/// say so, and how to continue, then stop with the conventional status 130.
+fn on_interrupt_say_how_to_resume(out: &Path) {
+    let argv: Vec<String> = std::env::args().collect();
+    let command = resume_command(&argv);
+    let chunks = out.join("chunks");
+    let _ = ctrlc::set_handler(move || {
+        eprintln!(
+            "\ninterrupted: the chunks finished so far are kept in {}; resume the run with:\n  {command}",
+            chunks.display()
+        );
+        std::process::exit(130);
+    });
+}
+
 pub fn run(args: ReconstructArgs) -> Result<()> {
+    on_interrupt_say_how_to_resume(&args.out);
     let mode = if args.resume {
         OutputMode::Resume
     } else if args.force {
@@ -326,4 +424,33 @@ pub fn run(args: ReconstructArgs) -> Result<()> {
     let report = reconstruct_scene(&args.scene, &args.out, &args.plan, &args.run, mode)?;
     print!("{}", summary(&report, &args.out));
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn resume_command_swaps_force_for_resume_and_quotes() {
+        let a: Vec<String> = [
+            "geoff3d",
+            "reconstruct",
+            "my scene",
+            "--out",
+            "o",
+            "--force",
+        ]
+        .iter()
+        .map(|s| s.to_string())
+        .collect();
+        assert_eq!(
+            resume_command(&a),
+            "geoff3d reconstruct 'my scene' --out o --resume"
+        );
+        let b: Vec<String> = ["geoff3d", "reconstruct", "s", "--resume"]
+            .iter()
+            .map(|s| s.to_string())
+            .collect();
+        assert_eq!(resume_command(&b), "geoff3d reconstruct s --resume");
+    }
 }

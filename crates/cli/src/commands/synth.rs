@@ -19,8 +19,10 @@ pub struct SynthArgs {
     /// Exact number of views (default: 250 for block, 600 for corridor).
     #[arg(long)]
     pub views: Option<usize>,
+    /// Image width in pixels.
     #[arg(long, default_value_t = 518)]
     pub width: u32,
+    /// Image height in pixels.
     #[arg(long, default_value_t = 392)]
     pub height: u32,
     /// Gimbal pitch in degrees, −90 = nadir (default: −90 for block, −60 for corridor).
@@ -55,15 +57,20 @@ pub fn run(args: SynthArgs) -> anyhow::Result<()> {
 
 /// Render a scene with a progress bar.
 pub fn generate_with_progress(options: &SynthOptions, out: &Path) -> anyhow::Result<WrittenScene> {
-    let bar = crate::progress::bar(0, "rendering");
-    let written = generate_scene(options, out, &|n| bar.set_length(n as u64), &|| bar.inc(1))
-        .with_context(|| {
-            format!(
-                "generating the {} scene into {}",
-                options.preset.name(),
-                out.display()
-            )
-        })?;
-    bar.finish_and_clear();
+    let stage = crate::progress::Stage::new("rendering", "views", 0);
+    let total = std::sync::atomic::AtomicU64::new(0);
+    let done = std::sync::atomic::AtomicU64::new(0);
+    use std::sync::atomic::Ordering::Relaxed;
+    let written = generate_scene(options, out, &|n| total.store(n as u64, Relaxed), &|| {
+        stage.update(done.fetch_add(1, Relaxed) + 1, total.load(Relaxed))
+    })
+    .with_context(|| {
+        format!(
+            "generating the {} scene into {}",
+            options.preset.name(),
+            out.display()
+        )
+    })?;
+    stage.finish();
     Ok(written)
 }

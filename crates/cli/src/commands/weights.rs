@@ -32,6 +32,7 @@ pub struct RunArgs {
     /// A preset (pi3, pi3x, geoff3d) or a config.json such as a parity fixture's.
     #[arg(long)]
     pub config: String,
+    /// Checkpoint file (.safetensors, or .pth/.pt) with weights for that config.
     #[arg(long)]
     pub weights: PathBuf,
     /// safetensors file of input tensors.
