@@ -202,6 +202,21 @@ fn network_predictor_runs_end_to_end_with_tiny_weights() {
         "{stdout}"
     );
     assert_eq!(cams["cameras"].as_array().unwrap().len(), 15);
+    // The same small weights without their config: the error says which flag fits them.
+    let out = geoff3d()
+        .arg("reconstruct")
+        .arg(&scene)
+        .arg("--out")
+        .arg(dir.path().join("rec2"))
+        .args(["--predictor", "geoff3d", "--max-views", "10", "--weights"])
+        .arg(fixture.join("weights.safetensors"))
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        !out.status.success() && err.contains("--model-config"),
+        "{err}"
+    );
 }
 
 #[test]
