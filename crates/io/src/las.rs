@@ -24,21 +24,167 @@ fn las_err(path: &Path, e: las::Error) -> IoError {
     IoError::format(path, format!("LAS/LAZ: {e}"))
 }
 
+/// Points decoded per batch by [`read_las`]: the buffer is sized by the batch, not by the
+/// header's point count, so a header that lies about the count cannot make it huge.
+const READ_BATCH: u64 = 64 * 1024;
+
+/// Bytes of an extended VLR header (LAS 1.4): reserved, user id, record id, the u64 length of
+/// the record after it, description.
+const EVLR_HEADER_LEN: u64 = 60;
+/// Offset of the u64 record length in an extended VLR header.
+const EVLR_LENGTH_AT: u64 = 20;
+
+/// The point count a LAS 1.4 reader uses: the legacy 32-bit field unless it is zero, else
+/// the 64-bit one (the rule of the `las` crate, after LAS 1.4 R15).
+fn header_point_count(raw: &las::raw::Header) -> u64 {
+    match (raw.number_of_point_records, raw.large_file) {
+        (0, Some(large)) => large.number_of_point_records,
+        (legacy, _) => u64::from(legacy),
+    }
+}
+
+fn read_u64_at(file: &mut std::fs::File, at: u64) -> std::io::Result<u64> {
+    use std::io::{Read, Seek, SeekFrom};
+    let mut b = [0u8; 8];
+    file.seek(SeekFrom::Start(at))?;
+    file.read_exact(&mut b)?;
+    Ok(u64::from_le_bytes(b))
+}
+
+/// Refuses a LAZ chunk table that claims more chunks than the file can hold (every chunk
+/// starts with one point stored raw): laz reserves memory for every claimed chunk before
+/// decoding the first. The table's place is the i64 at the start of the point data, or the
+/// last 8 bytes of the file when that one was never filled in (the rule of the laz crate).
+fn check_laz_chunk_count(
+    file: &mut std::fs::File,
+    raw: &las::raw::Header,
+    file_len: u64,
+    bad: &dyn Fn(String) -> IoError,
+) -> Result<()> {
+    let data_start = u64::from(raw.offset_to_point_data);
+    let past_end = |_| bad("the LAZ chunk table offset is past the end of the file".into());
+    let mut table = read_u64_at(file, data_start).map_err(past_end)?;
+    if table <= data_start {
+        table = read_u64_at(file, file_len.saturating_sub(8)).map_err(past_end)?;
+    }
+    if table <= data_start || table > i64::MAX as u64 {
+        return Ok(()); // no chunk table: the decoder does without
+    }
+    // The table opens with a u32 version, then the u32 chunk count.
+    let Ok(head) = read_u64_at(file, table) else {
+        return Ok(()); // past the end: the decoder reports it
+    };
+    let chunks = head >> 32;
+    let smallest_chunk = u64::from(raw.point_data_record_length).max(1);
+    if chunks.saturating_mul(smallest_chunk) > file_len {
+        return Err(bad(format!(
+            "the LAZ chunk table claims {chunks} chunks, more than the {file_len}-byte file holds"
+        )));
+    }
+    Ok(())
+}
+
+/// Refuses a header whose sizes cannot be right for the file before the `las` and `laz`
+/// crates size anything from them: `las` multiplies the point count by the record length
+/// unchecked (an overflow panics) and allocates an extended VLR as long as its header says,
+/// `laz` reserves its chunk table as claimed (an absurd size aborts the process).
+fn check_header_sizes(path: &Path) -> Result<()> {
+    let bad = |m: String| IoError::format(path, format!("LAS/LAZ: {m}"));
+    let mut file = std::fs::File::open(path).map_err(|e| IoError::io(path, e))?;
+    let file_len = file.metadata().map_err(|e| IoError::io(path, e))?.len();
+    let raw = las::raw::Header::read_from(std::io::BufReader::new(&mut file))
+        .map_err(|e| las_err(path, e))?;
+    let points = header_point_count(&raw);
+    let record_len = u64::from(raw.point_data_record_length);
+    let end_of_points = points
+        .checked_mul(record_len)
+        .and_then(|b| b.checked_add(u64::from(raw.offset_to_point_data)))
+        .ok_or_else(|| {
+            bad(format!(
+                "the header claims {points} points of {record_len} bytes"
+            ))
+        })?;
+    let compressed = las::point::Format::new(raw.point_data_record_format)
+        .map_err(|e| las_err(path, e))?
+        .is_compressed;
+    if compressed {
+        check_laz_chunk_count(&mut file, &raw, file_len, &bad)?;
+    } else if end_of_points > file_len {
+        return Err(bad(format!(
+            "the header claims {points} points of {record_len} bytes (to byte {end_of_points}) \
+             but the file has {file_len} bytes (truncated?)"
+        )));
+    }
+    if let Some(evlr) = raw
+        .evlr
+        .filter(|e| e.number_of_evlrs > 0 && e.start_of_first_evlr > 0)
+    {
+        let start = evlr.start_of_first_evlr;
+        let len = read_u64_at(&mut file, start.saturating_add(EVLR_LENGTH_AT)).map_err(|_| {
+            bad(format!(
+                "extended VLR at byte {start} is past the end of the file"
+            ))
+        })?;
+        let end = start.saturating_add(EVLR_HEADER_LEN).saturating_add(len);
+        if end > file_len {
+            return Err(bad(format!(
+                "extended VLR at byte {start} claims {len} bytes but the file has {file_len}"
+            )));
+        }
+    }
+    Ok(())
+}
+
 /// Read a `.las` or `.laz` file. Colours (16-bit in LAS) are scaled to 8 bits.
 pub fn read_las(path: &Path) -> Result<PointCloud> {
-    let mut reader = las::Reader::from_path(path).map_err(|e| las_err(path, e))?;
-    let has_color = reader.header().point_format().has_color;
-    let data = reader.read_all().map_err(|e| las_err(path, e))?;
-    let mut points = Vec::with_capacity(data.len());
-    let mut colors = has_color.then(|| Vec::with_capacity(data.len()));
-    for point in data.points() {
-        let point = point.map_err(|e| las_err(path, e))?;
-        points.push([point.x, point.y, point.z]);
-        if let Some(colors) = colors.as_mut() {
-            let c = point.color.unwrap_or_default();
-            // 16-bit channel to 8 bits, rounding (65535 ↦ 255).
-            let to8 = |v: u16| ((v as u32 + 128) / 257).min(255) as u8;
-            colors.push([to8(c.red), to8(c.green), to8(c.blue)]);
+    check_header_sizes(path)?;
+    // The laz decoder indexes its chunk table and sizes records with what the file says,
+    // unchecked, so some corrupt files make it panic rather than fail; for geoff3d those are
+    // unreadable files like any other. (The panic hook still prints the panic.)
+    std::panic::catch_unwind(|| read_points(path)).unwrap_or_else(|_| {
+        Err(IoError::format(
+            path,
+            "LAS/LAZ: corrupt file (the reader panicked)",
+        ))
+    })
+}
+
+/// The points of a file whose header sizes were checked, decoded a batch at a time.
+///
+/// LAZ is decoded sequentially: the parallel decoder sizes its buffers from the chunk table's
+/// byte and point counts, unchecked, so a corrupt table can make it allocate without bound
+/// (an abort, which no caller can recover from).
+fn read_points(path: &Path) -> Result<PointCloud> {
+    let file = std::fs::File::open(path).map_err(|e| IoError::io(path, e))?;
+    let options = las::ReaderOptions::default().with_laz_parallelism(las::LazParallelism::No);
+    let mut reader = las::Reader::with_options(std::io::BufReader::new(file), options)
+        .map_err(|e| las_err(path, e))?;
+    let header = reader.header();
+    let has_color = header.point_format().has_color;
+    let claimed = usize::try_from(header.number_of_points()).unwrap_or(usize::MAX);
+    let file_len = std::fs::metadata(path)
+        .map_err(|e| IoError::io(path, e))?
+        .len();
+    // A compressed point can take less than a byte, but not less than nothing: the file size
+    // bounds what is worth reserving.
+    let reserve = claimed.min(usize::try_from(file_len).unwrap_or(usize::MAX));
+    let mut points = Vec::with_capacity(reserve);
+    let mut colors = has_color.then(|| Vec::with_capacity(reserve));
+    let mut batch = las::PointDataBuilder::new().for_header(header).build();
+    while reader
+        .fill_points(READ_BATCH, &mut batch)
+        .map_err(|e| las_err(path, e))?
+        > 0
+    {
+        for point in batch.points() {
+            let point = point.map_err(|e| las_err(path, e))?;
+            points.push([point.x, point.y, point.z]);
+            if let Some(colors) = colors.as_mut() {
+                let c = point.color.unwrap_or_default();
+                // 16-bit channel to 8 bits, rounding (65535 ↦ 255).
+                let to8 = |v: u16| ((v as u32 + 128) / 257).min(255) as u8;
+                colors.push([to8(c.red), to8(c.green), to8(c.blue)]);
+            }
         }
     }
     Ok(PointCloud {
@@ -263,6 +409,120 @@ mod tests {
             .unwrap_err()
             .to_string()
             .contains("too large"));
+    }
+
+    /// A LAS 1.4 file from the writer with header fields overwritten: `(offset, bytes)`.
+    fn patched_las(dir: &Path, name: &str, patches: &[(usize, &[u8])]) -> std::path::PathBuf {
+        let path = dir.join(name);
+        let cloud = PointCloud::from_points(vec![[1.0, 2.0, 3.0], [4.0, 5.0, 6.0]]);
+        write_las(&path, &cloud).unwrap();
+        let mut bytes = std::fs::read(&path).unwrap();
+        for (at, patch) in patches {
+            if bytes.len() < at + patch.len() {
+                bytes.resize(at + patch.len(), 0);
+            }
+            bytes[*at..at + patch.len()].copy_from_slice(patch);
+        }
+        std::fs::write(&path, bytes).unwrap();
+        path
+    }
+
+    /// Byte offsets in the LAS 1.4 header.
+    const OFFSET_TO_POINTS: usize = 96;
+    const LEGACY_POINT_COUNT: usize = 107;
+    const FIRST_EVLR_START: usize = 235;
+    const EVLR_COUNT: usize = 243;
+    const POINT_COUNT_64: usize = 247;
+
+    /// Headers that lie about sizes: the `las` crate multiplied an absurd point count
+    /// unchecked (a panic) and allocated an extended VLR as long as claimed, and `laz` its
+    /// chunk table (aborts).
+    #[test]
+    fn headers_that_lie_about_sizes_are_errors() {
+        let dir = tempfile::tempdir().unwrap();
+        let dir = dir.path();
+        let many = patched_las(
+            dir,
+            "many.las",
+            &[(LEGACY_POINT_COUNT, &u32::MAX.to_le_bytes())],
+        );
+        let overflow = patched_las(
+            dir,
+            "overflow.las",
+            &[
+                (LEGACY_POINT_COUNT, &0u32.to_le_bytes()),
+                (POINT_COUNT_64, &u64::MAX.to_le_bytes()),
+            ],
+        );
+        let file_len = std::fs::metadata(&many).unwrap().len() as usize;
+        let mut evlr_header = vec![0u8; EVLR_HEADER_LEN as usize];
+        evlr_header[EVLR_LENGTH_AT as usize..][..8].copy_from_slice(&u64::MAX.to_le_bytes());
+        let evlr = patched_las(
+            dir,
+            "evlr.las",
+            &[
+                (FIRST_EVLR_START, &(file_len as u64).to_le_bytes()),
+                (EVLR_COUNT, &1u32.to_le_bytes()),
+                (file_len, &evlr_header),
+            ],
+        );
+        // A LAZ chunk table that claims u32::MAX chunks (laz reserved 16 bytes for each).
+        let chunks = patched_las(dir, "chunks.laz", &[]);
+        let mut bytes = std::fs::read(&chunks).unwrap();
+        let data_start = u32::from_le_bytes(bytes[OFFSET_TO_POINTS..][..4].try_into().unwrap());
+        let table = u64::from_le_bytes(bytes[data_start as usize..][..8].try_into().unwrap());
+        bytes[table as usize + 4..][..4].copy_from_slice(&u32::MAX.to_le_bytes());
+        std::fs::write(&chunks, bytes).unwrap();
+        for (path, says) in [
+            (many, "the file has"),
+            (overflow, "the header claims"),
+            (evlr, "extended VLR"),
+            (chunks, "chunk table claims 4294967295 chunks"),
+        ] {
+            let err = read_las(&path).unwrap_err().to_string();
+            assert!(
+                err.contains(path.to_str().unwrap()) && err.contains(says),
+                "{err}"
+            );
+        }
+    }
+
+    /// Found by `geoff3d bench fuzz` (target `laz`): a LASzip VLR that lists no items makes
+    /// the laz decoder panic ("There should be at least one LazItem"); the panic is contained
+    /// and the file refused.
+    #[test]
+    fn a_laz_decoder_panic_is_a_refused_file() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = patched_las(dir.path(), "items.laz", &[]);
+        let mut bytes = std::fs::read(&path).unwrap();
+        let user_id = bytes
+            .windows(14)
+            .position(|w| w == b"laszip encoded")
+            .unwrap();
+        // VLR header: reserved (2), user id (16), record id, length, description (54 in all);
+        // the item count is the u16 at byte 32 of the LASzip record.
+        let item_count = user_id - 2 + 54 + 32;
+        bytes[item_count..item_count + 2].copy_from_slice(&0u16.to_le_bytes());
+        std::fs::write(&path, bytes).unwrap();
+        let err = read_las(&path).unwrap_err().to_string();
+        assert!(
+            err.contains("items.laz") && err.contains("the reader panicked"),
+            "{err}"
+        );
+    }
+
+    #[test]
+    fn clouds_larger_than_a_batch_are_read_whole() {
+        let dir = tempfile::tempdir().unwrap();
+        let n = READ_BATCH as usize * 2 + 7;
+        let cloud = PointCloud::from_points((0..n).map(|i| [i as f64 * 1e-3, 0.0, 1.0]).collect());
+        for name in ["big.las", "big.laz"] {
+            let path = dir.path().join(name);
+            write_las(&path, &cloud).unwrap();
+            let back = read_las(&path).unwrap();
+            assert_eq!(back.len(), n, "{name}");
+            assert!((back.points[n - 1][0] - cloud.points[n - 1][0]).abs() < 1e-6);
+        }
     }
 
     fn wkt_of(path: &Path) -> Option<String> {

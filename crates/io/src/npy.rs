@@ -40,16 +40,17 @@ pub fn parse_npy(bytes: &[u8], path: &Path) -> Result<Map2> {
         .map(|r| r.starts_with("True"))
         .unwrap_or(false);
     let shape_txt = field("shape").ok_or_else(|| bad("header has no shape".into()))?;
-    let close = shape_txt
-        .find(')')
-        .ok_or_else(|| bad("malformed shape".into()))?;
-    let dims: Vec<usize> = shape_txt[1..close]
+    let (inside, _) = shape_txt
+        .strip_prefix('(')
+        .and_then(|t| t.split_once(')'))
+        .ok_or_else(|| bad("malformed shape (expected a tuple such as (480, 640))".into()))?;
+    let dims: Vec<usize> = inside
         .split(',')
         .map(str::trim)
         .filter(|s| !s.is_empty())
         .map(|s| s.parse::<usize>())
         .collect::<std::result::Result<_, _>>()
-        .map_err(|_| bad(format!("malformed shape {:?}", &shape_txt[..=close])))?;
+        .map_err(|_| bad(format!("malformed shape ({inside})")))?;
     let (h, w) = match dims.as_slice() {
         [h, w] | [h, w, 1] => (*h, *w),
         [1, h, w] => (*h, *w),
@@ -80,7 +81,10 @@ pub fn parse_npy(bytes: &[u8], path: &Path) -> Result<Map2> {
     let need = n
         .checked_mul(size)
         .ok_or_else(|| bad("shape overflows".into()))?;
-    let body = bytes.get(data_start..data_start + need).ok_or_else(|| {
+    let data_end = data_start
+        .checked_add(need)
+        .ok_or_else(|| bad("shape overflows".into()))?;
+    let body = bytes.get(data_start..data_end).ok_or_else(|| {
         bad(format!(
             "truncated: shape ({h}, {w}) needs {need} bytes of data, file has {}",
             bytes.len().saturating_sub(data_start)
@@ -199,6 +203,42 @@ mod tests {
             .unwrap_err()
             .to_string()
             .contains("2-D"));
+    }
+
+    fn with_header(header: &str) -> Vec<u8> {
+        let mut b = b"\x93NUMPY\x01\x00".to_vec();
+        b.extend_from_slice(&(header.len() as u16).to_le_bytes());
+        b.extend_from_slice(header.as_bytes());
+        b.extend_from_slice(&[0u8; 16]);
+        b
+    }
+
+    /// A shape that does not open with `(` was sliced from byte 1 (a panic when that is not
+    /// a character boundary or lies past the `)`), and a data size just under the address
+    /// space overflowed when the header length was added.
+    #[test]
+    fn malformed_shapes_and_huge_sizes_are_errors() {
+        for header in [
+            "{'descr': '<f4', 'fortran_order': False, 'shape': ), }",
+            "{'descr': '<f4', 'fortran_order': False, 'shape': \u{e9}2, 2), }",
+            "{'descr': '<f4', 'fortran_order': False, 'shape': 2, 2), }",
+        ] {
+            let err = parse_npy(&with_header(header), Path::new("m.npy"))
+                .unwrap_err()
+                .to_string();
+            assert!(
+                err.contains("m.npy") && err.contains("malformed shape"),
+                "{err}"
+            );
+        }
+        let huge = format!(
+            "{{'descr': '|u1', 'fortran_order': False, 'shape': ({}, 1), }}",
+            usize::MAX - 5
+        );
+        let err = parse_npy(&with_header(&huge), Path::new("h.npy"))
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("h.npy") && err.contains("overflows"), "{err}");
     }
 
     #[test]

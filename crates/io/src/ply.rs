@@ -345,8 +345,11 @@ struct Collector<'a> {
 }
 
 impl<'a> Collector<'a> {
-    fn new(element: &'a Element, layout: VertexLayout) -> Self {
-        let n = element.count;
+    /// Reserves room for at most `body_len` vertices: the header may claim any count, and
+    /// each vertex takes at least one byte of the body, so a count beyond that is truncated
+    /// anyway (and reserving it could exhaust memory before the truncation is seen).
+    fn new(element: &'a Element, layout: VertexLayout, body_len: usize) -> Self {
+        let n = element.count.min(body_len);
         let cloud = PointCloud {
             points: Vec::with_capacity(n),
             colors: layout.rgb.map(|_| Vec::with_capacity(n)),
@@ -427,7 +430,7 @@ fn parse_ascii(
         }
     }
     let vertex = &elements[vertex_at];
-    let mut collector = Collector::new(vertex, layout);
+    let mut collector = Collector::new(vertex, layout, body.len());
     let mut values = vec![0.0f64; vertex.props.len()];
     for i in 0..vertex.count {
         let Some((ln, line)) = lines.next() else {
@@ -491,7 +494,9 @@ fn parse_binary(
     path: &Path,
 ) -> Result<PointCloud> {
     let mut off = 0usize;
-    for element in &elements[..vertex_at] {
+    // Records of an element without properties take no bytes: there is nothing to skip,
+    // however many the header claims (counting them one by one could take forever).
+    for element in elements[..vertex_at].iter().filter(|e| !e.props.is_empty()) {
         for _ in 0..element.count {
             let len = record_len(element, &body[off..], big_endian).ok_or_else(|| {
                 IoError::format(path, format!("file ends inside element `{}`", element.name))
@@ -504,7 +509,7 @@ fn parse_binary(
         .props
         .iter()
         .all(|p| matches!(p.kind, PropKind::Scalar(_)));
-    let mut collector = Collector::new(vertex, layout);
+    let mut collector = Collector::new(vertex, layout, body.len());
     let mut values = vec![0.0f64; vertex.props.len()];
     let truncated = |i: usize| {
         IoError::format(
@@ -740,5 +745,32 @@ mod tests {
             assert!(err.is_err(), "case {i} parsed");
             assert!(err.unwrap_err().to_string().contains("bad.ply"));
         }
+    }
+
+    /// Found reading the size handling for `geoff3d bench fuzz`: a vertex count far beyond
+    /// the body was reserved up front (an allocation failure aborts the process), and the
+    /// zero-byte records of a property-less element were skipped one by one (a near-endless
+    /// loop).
+    #[test]
+    fn absurd_counts_are_refused_quickly() {
+        let huge_ascii = b"ply\nformat ascii 1.0\nelement vertex 4000000000000000\n\
+            property float x\nproperty float y\nproperty float z\nend_header\n1 2 3\n";
+        let huge_binary =
+            b"ply\nformat binary_little_endian 1.0\nelement vertex 4000000000000000\n\
+            property float x\nproperty float y\nproperty float z\nproperty list uchar int i\n\
+            end_header\n\0\0\0\0\0\0\0\0\0\0\0\0\0";
+        let empty_element = b"ply\nformat binary_little_endian 1.0\nelement pad 18446744073709551615\n\
+            element vertex 1\nproperty uchar x\nproperty uchar y\nproperty uchar z\nend_header\n\x01\x02\x03";
+        for case in [&huge_ascii[..], &huge_binary[..]] {
+            let err = parse_ply(case, Path::new("big.ply"))
+                .unwrap_err()
+                .to_string();
+            assert!(
+                err.contains("big.ply") && err.contains("file ends after 1 of"),
+                "{err}"
+            );
+        }
+        let c = parse_ply(empty_element, p()).unwrap();
+        assert_eq!(c.points, vec![[1.0, 2.0, 3.0]]);
     }
 }

@@ -147,6 +147,44 @@ enum Backing {
 /// The key under which training checkpoints (GeoFF3D's among them) keep the state dict.
 const PTH_STATE_DICT_KEY: &str = "model";
 
+/// Runs a call into candle's PyTorch reader with a panic turned into an error. Its unpickler
+/// takes the fields of a tensor record out of tuples without checking their length
+/// (`Vec::remove`) and multiplies sizes unchecked, so some corrupt checkpoints make it panic
+/// rather than fail; for geoff3d those are unreadable files like any other. (The panic hook
+/// still prints the panic; the error that follows says what it meant.)
+fn without_panics<T>(read: impl FnOnce() -> candle_core::Result<T>) -> candle_core::Result<T> {
+    std::panic::catch_unwind(std::panic::AssertUnwindSafe(read)).unwrap_or_else(|_| {
+        Err(candle_core::Error::Msg(
+            "malformed pickle data (the reader panicked)".into(),
+        ))
+    })
+}
+
+/// Refuses tensor records whose data cannot be in the file: candle allocates what the shape
+/// says before reading, and `torch.save` stores tensor data uncompressed, so no tensor holds
+/// more bytes than the file.
+fn check_pth_sizes(
+    pth: &candle_core::pickle::PthTensors,
+    file_len: u64,
+) -> std::result::Result<(), String> {
+    for ti in pth.tensor_infos().values() {
+        let dims = ti.layout.shape().dims();
+        let end = dims
+            .iter()
+            .try_fold(ti.dtype.size_in_bytes(), |n, &d| n.checked_mul(d))
+            .and_then(|n| n.checked_add(ti.layout.start_offset()));
+        if end.is_none_or(|end| end as u64 > file_len) {
+            return Err(format!(
+                "tensor {}: shape {dims:?} of {:?} at offset {} needs more bytes than the file's {file_len}",
+                ti.name,
+                ti.dtype,
+                ti.layout.start_offset()
+            ));
+        }
+    }
+    Ok(())
+}
+
 /// Open a zip-format PyTorch checkpoint: `{"model": state_dict, ...}` (the state dict under
 /// `model`, other entries such as the epoch or optimiser beside it) or a bare state dict.
 /// Errors are plain reasons; the caller adds the path.
@@ -158,17 +196,18 @@ fn open_pth(path: &Path) -> std::result::Result<candle_core::pickle::PthTensors,
              legacy pre-1.6 torch.save format): {e}"
         )
     };
-    let pth = match PthTensors::new(path, Some(PTH_STATE_DICT_KEY)) {
+    let read = |key| without_panics(|| PthTensors::new(path, key));
+    let pth = match read(Some(PTH_STATE_DICT_KEY)) {
         Ok(p) if !p.tensor_infos().is_empty() => p,
         // The top-level dict has a `model` entry that holds no tensors: look at the top level.
-        Ok(_) => PthTensors::new(path, None).map_err(unreadable)?,
+        Ok(_) => read(None).map_err(unreadable)?,
         // candle's pickle reader fails with exactly this message when the top-level dict has
         // no such key, i.e. for a bare state dict; any other failure is a broken file.
         Err(e)
             if e.to_string()
                 .contains(&format!("key {PTH_STATE_DICT_KEY} not found")) =>
         {
-            PthTensors::new(path, None).map_err(unreadable)?
+            read(None).map_err(unreadable)?
         }
         Err(e) => return Err(unreadable(e)),
     };
@@ -178,6 +217,8 @@ fn open_pth(path: &Path) -> std::result::Result<candle_core::pickle::PthTensors,
              dict under '{PTH_STATE_DICT_KEY}'"
         ));
     }
+    let file_len = std::fs::metadata(path).map_err(|e| e.to_string())?.len();
+    check_pth_sizes(&pth, file_len)?;
     Ok(pth)
 }
 
@@ -283,8 +324,7 @@ impl WeightFile {
             Backing::Safetensors(st) => st
                 .load(name, &Device::Cpu)
                 .map_err(|e| bad(e.to_string()))?,
-            Backing::Pth(p) => p
-                .get(name)
+            Backing::Pth(p) => without_panics(|| p.get(name))
                 .map_err(|e| bad(e.to_string()))?
                 .ok_or_else(|| bad("not in file".into()))?,
             Backing::Memory(m) => m
@@ -397,4 +437,76 @@ pub fn summarise_by_module(entries: &[TensorEntry]) -> BTreeMap<String, (usize, 
         slot.1 += e.shape.iter().product::<usize>();
     }
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn crc32(data: &[u8]) -> u32 {
+        let mut crc = !0u32;
+        for &b in data {
+            crc ^= u32::from(b);
+            for _ in 0..8 {
+                crc = if crc & 1 == 1 {
+                    (crc >> 1) ^ 0xEDB8_8320
+                } else {
+                    crc >> 1
+                };
+            }
+        }
+        !crc
+    }
+
+    /// A zip archive holding one uncompressed file, laid out as `torch.save` writes them.
+    fn stored_zip(name: &str, data: &[u8]) -> Vec<u8> {
+        let (crc, len, name_len) = (crc32(data), data.len() as u32, name.len() as u16);
+        // Version 2.0, no flags, stored, DOS time 00:00 of 1980-01-01.
+        let common = |out: &mut Vec<u8>| {
+            for v in [20u16, 0, 0, 0, 0x21] {
+                out.extend_from_slice(&v.to_le_bytes());
+            }
+            for v in [crc, len, len] {
+                out.extend_from_slice(&v.to_le_bytes());
+            }
+            out.extend_from_slice(&name_len.to_le_bytes());
+        };
+        let mut zip = 0x0403_4b50u32.to_le_bytes().to_vec();
+        common(&mut zip);
+        zip.extend_from_slice(&0u16.to_le_bytes()); // extra field
+        zip.extend_from_slice(name.as_bytes());
+        zip.extend_from_slice(data);
+        let directory_at = zip.len() as u32;
+        zip.extend_from_slice(&0x0201_4b50u32.to_le_bytes());
+        zip.extend_from_slice(&20u16.to_le_bytes()); // made by
+        common(&mut zip);
+        zip.extend_from_slice(&[0; 12]); // extra, comment, disk, attributes
+        zip.extend_from_slice(&0u32.to_le_bytes()); // local header offset
+        zip.extend_from_slice(name.as_bytes());
+        let directory_len = zip.len() as u32 - directory_at;
+        zip.extend_from_slice(&0x0605_4b50u32.to_le_bytes());
+        zip.extend_from_slice(&[0, 0, 0, 0, 1, 0, 1, 0]); // disks, one entry
+        zip.extend_from_slice(&directory_len.to_le_bytes());
+        zip.extend_from_slice(&directory_at.to_le_bytes());
+        zip.extend_from_slice(&0u16.to_le_bytes()); // comment
+        zip
+    }
+
+    /// candle's unpickler takes the storage, offset, size and stride of a tensor record out
+    /// of its argument tuple with `Vec::remove`, unchecked: a record with one argument made
+    /// it panic. The panic is contained and the checkpoint refused with the path.
+    #[test]
+    fn a_short_tensor_record_is_a_refused_checkpoint() {
+        // {"w": torch._utils._rebuild_tensor_v2(0)} in pickle protocol 2.
+        let mut pickle = b"\x80\x02}X\x01\x00\x00\x00w".to_vec();
+        pickle.extend_from_slice(b"ctorch._utils\n_rebuild_tensor_v2\n(K\x00tRs.");
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("short.pth");
+        std::fs::write(&path, stored_zip("archive/data.pkl", &pickle)).unwrap();
+        let err = WeightFile::open(&path).err().expect("refused").to_string();
+        assert!(
+            err.contains("short.pth") && err.contains("the reader panicked"),
+            "{err}"
+        );
+    }
 }

@@ -1,9 +1,11 @@
 //! One module per subcommand.
 
 pub mod bench;
+pub mod bench_fuzz;
 pub mod bench_slrf;
 pub mod demo;
 pub mod eval;
+mod fuzz_mutate;
 pub mod plan;
 pub mod reconstruct;
 pub mod synth;
