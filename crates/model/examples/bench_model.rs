@@ -8,6 +8,8 @@
 //! ```
 //!
 //! Cases: pi3_n2 pi3_n4 pi3_n8 pi3x_n2 pi3x_n4 pi3x_n4_priors pi3_tiny pi3x_tiny geoff3d_tiny.
+//! A full-size case takes `--weights FILE` to load a checkpoint instead of synthetic weights
+//! (`scripts/bench_model_vs_torch.sh` gives both runtimes the same file).
 //!
 //! Two more cases feed the projection of a full 30-view 518×392 chunk (no reference timing):
 //! * `pi3_n2_392x518`: a full-size case at another image size (`<variant>_n<N>[_priors][_HxW]`,
@@ -51,8 +53,25 @@ fn images(n: usize, (hh, ww): (usize, usize)) -> Tensor {
         .expect("image tensor")
 }
 
-/// One global decoder attention of a 30-view 518×392 chunk on a sample of query rows.
+/// Median seconds of `runs` calls after one warm-up.
+fn median_secs(runs: usize, mut f: impl FnMut()) -> f64 {
+    f();
+    let mut times: Vec<f64> = (0..runs)
+        .map(|_| {
+            let t = Instant::now();
+            f();
+            t.elapsed().as_secs_f64()
+        })
+        .collect();
+    times.sort_by(|a, b| a.total_cmp(b));
+    times[runs / 2]
+}
+
+/// One global decoder attention of a 30-view 518×392 chunk on a sample of query rows: the
+/// fused kernel, the former query-chunked matmul + softmax, and this machine's f32 GEMM
+/// throughput on a product of the same size class, all in this one process.
 fn global_attention_case() {
+    use geoff3d_model::attention::chunked;
     let (heads, hd) = (16, 64);
     let keys = 30 * (37 * 28 + 5);
     let rows = 2048;
@@ -65,20 +84,27 @@ fn global_attention_case() {
     };
     let (q, k, v) = (t(rows, 2.0), t(keys, 2.0), t(keys, 1.0));
     let scale = 1.0 / (hd as f64).sqrt();
-    attention(&q, &k, &v, scale).expect("attention");
-    let mut times = Vec::new();
-    for _ in 0..3 {
-        let t = Instant::now();
+    let fused = median_secs(3, || {
         attention(&q, &k, &v, scale).expect("attention");
-        times.push(t.elapsed().as_secs_f64());
-    }
-    times.sort_by(|a, b| a.total_cmp(b));
-    let median = times[1];
+    });
+    let q_few = q.narrow(2, 0, 512).expect("rows");
+    let old = median_secs(1, || {
+        chunked(&q_few, &k, &v, scale).expect("attention");
+    }) * (rows as f64 / 512.0);
+    let (m, kk, n) = (2048, 1024, 4096);
+    let a = Tensor::from_vec(uniform(m * kk), (m, kk), &Device::Cpu).expect("a");
+    let b = Tensor::from_vec(uniform(kk * n), (kk, n), &Device::Cpu).expect("b");
+    let gemm = median_secs(5, || {
+        a.matmul(&b).expect("matmul");
+    });
+    let gemm_rate = 2.0 * (m * kk * n) as f64 / gemm / 1e9;
     let flop = 4.0 * (rows * keys * hd * heads) as f64;
-    let full = median * keys as f64 / rows as f64;
+    let rate = flop / fused / 1e9;
+    let full = fused * keys as f64 / rows as f64;
     println!(
-        "| attn_global_30x518x392 | {rows} of {keys} query rows: median {median:.3} s ({:.1} GFLOP/s) | one full layer {full:.1} s | 18 global layers {:.1} min | peak RSS {:.2} GiB |",
-        flop / median / 1e9,
+        "| attn_global_30x518x392 | {rows} of {keys} query rows | fused {fused:.3} s, {rate:.1} GFLOP/s | query-chunked {old:.3} s, {:.1} GFLOP/s | GEMM {m}x{kk}x{n} {gemm_rate:.1} GFLOP/s | fused / GEMM {:.0}% | one full layer {full:.1} s | 18 global layers {:.1} min | peak RSS {:.2} GiB |",
+        flop / old / 1e9,
+        100.0 * rate / gemm_rate,
         18.0 * full / 60.0,
         peak_rss_gib()
     );
@@ -150,7 +176,12 @@ fn with_priors(mut inp: Inputs, n: usize, (hh, ww): (usize, usize)) -> Inputs {
 }
 
 fn main() {
-    let case = std::env::args().nth(1).unwrap_or_else(|| "pi3_tiny".into());
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let case = args.first().cloned().unwrap_or_else(|| "pi3_tiny".into());
+    let weights = args
+        .iter()
+        .position(|a| a == "--weights")
+        .map(|i| PathBuf::from(args.get(i + 1).expect("--weights FILE")));
     if case == "attn_global_30x518x392" {
         global_attention_case();
         return;
@@ -196,10 +227,16 @@ fn main() {
             }
         }
         let cfg = ModelConfig::preset(variant).expect("preset");
-        let mut src = SyntheticParams {
-            device: Device::Cpu,
+        let net = match &weights {
+            // A real checkpoint file, as users run the released weights.
+            Some(file) => load_network(&cfg, file, &Device::Cpu).expect("weights").0,
+            None => {
+                let mut src = SyntheticParams {
+                    device: Device::Cpu,
+                };
+                Network::load(&cfg, &mut Params::new(&mut src), &Device::Cpu).expect("build")
+            }
         };
-        let net = Network::load(&cfg, &mut Params::new(&mut src), &Device::Cpu).expect("build");
         let mut inputs = Inputs::images_only(images(n, size));
         if priors {
             inputs = with_priors(inputs, n, size);

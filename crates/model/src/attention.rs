@@ -1,15 +1,43 @@
-//! Scaled dot-product attention that never materialises a full score matrix: queries are
-//! processed in chunks sized so each chunk's scores stay within a fixed budget. Global
-//! decoder attention over a 30-view chunk (31,000 tokens) would otherwise need 62 GB.
+//! Scaled dot-product attention that never materialises a full score matrix. Global decoder
+//! attention over a 30-view chunk (31,000 tokens) would otherwise need 62 GB. On the CPU it is
+//! the fused tiled kernel of [`crate::fused_attention`]; on other devices queries are processed
+//! in chunks sized so each chunk's scores stay within a fixed budget.
 
 use crate::error::Result;
-use candle_core::{Tensor, D};
+use crate::fused_attention::FusedAttention;
+use candle_core::{DType, Device, Tensor, D};
 
 /// Upper bound on the floats of one chunk of attention scores (32 MiB in f32).
 const SCORE_BUDGET: usize = 8 << 20;
 
 /// softmax(q·kᵀ·scale)·v for q (B, H, Lq, D), k and v (B, H, Lk, D); returns (B, H, Lq, D).
 pub fn attention(q: &Tensor, k: &Tensor, v: &Tensor, scale: f64) -> Result<Tensor> {
+    if matches!(q.device(), Device::Cpu) {
+        return fused_cpu(q, k, v, scale);
+    }
+    chunked(q, k, v, scale)
+}
+
+/// The fused kernel, in f32 whatever the storage dtype (as autocast runs attention's softmax).
+fn fused_cpu(q: &Tensor, k: &Tensor, v: &Tensor, scale: f64) -> Result<Tensor> {
+    let dtype = q.dtype();
+    let prepare = |t: &Tensor| -> Result<Tensor> {
+        let t = t.to_dtype(DType::F32)?;
+        Ok(if t.stride().last() == Some(&1) {
+            t
+        } else {
+            t.contiguous()?
+        })
+    };
+    let op = FusedAttention {
+        scale: scale as f32,
+    };
+    let out = prepare(q)?.apply_op3_no_bwd(&prepare(k)?, &prepare(v)?, &op)?;
+    Ok(out.to_dtype(dtype)?)
+}
+
+/// Matmul + softmax over query chunks whose scores stay within `SCORE_BUDGET`.
+pub fn chunked(q: &Tensor, k: &Tensor, v: &Tensor, scale: f64) -> Result<Tensor> {
     let (b, h, lq, _) = q.dims4()?;
     let lk = k.dim(2)?;
     let kt = k.t()?.contiguous()?;

@@ -3,9 +3,63 @@
 
 use crate::error::Result;
 use crate::params::Params;
+use crate::precision::Precision;
 use candle_core::{Module, Tensor};
 
-pub use candle_nn::{Conv2d, GroupNorm, LayerNorm, Linear};
+pub use candle_nn::{Conv2d, GroupNorm, LayerNorm};
+
+/// A linear layer `x·Wᵀ + b` whose product runs in the network's [`Precision`]. In f32 it is
+/// candle's own layer, the path the parity fixtures check.
+pub enum Linear {
+    Exact(candle_nn::Linear),
+    Rounded {
+        /// (out, in), stored in `precision`.
+        weight: Tensor,
+        bias: Option<Tensor>,
+        precision: Precision,
+    },
+}
+
+impl Linear {
+    pub fn new(weight: Tensor, bias: Option<Tensor>, precision: Precision) -> Result<Self> {
+        Ok(if precision == Precision::F32 {
+            Self::Exact(candle_nn::Linear::new(weight, bias))
+        } else {
+            Self::Rounded {
+                weight: precision.store(weight)?,
+                bias,
+                precision,
+            }
+        })
+    }
+}
+
+impl Module for Linear {
+    fn forward(&self, x: &Tensor) -> candle_core::Result<Tensor> {
+        match self {
+            Self::Exact(l) => l.forward(x),
+            Self::Rounded {
+                weight,
+                bias,
+                precision,
+            } => {
+                let dims = x.dims();
+                let k = *dims.last().unwrap_or(&1);
+                let rows = x.elem_count() / k.max(1);
+                let y = precision.matmul(&x.reshape((rows, k))?, &weight.t()?)?;
+                let mut out_dims = dims.to_vec();
+                if let Some(last) = out_dims.last_mut() {
+                    *last = weight.dim(0)?;
+                }
+                let y = y.reshape(out_dims)?;
+                match bias {
+                    Some(b) => y.broadcast_add(b),
+                    None => Ok(y),
+                }
+            }
+        }
+    }
+}
 
 /// LayerNorm eps of the ViTs, decoder blocks and heads.
 pub const LN_EPS: f64 = 1e-6;
@@ -18,7 +72,7 @@ pub fn linear(p: &mut Params, name: &str, in_dim: usize, out_dim: usize) -> Resu
     let mut s = p.pp(name);
     let w = s.get("weight", &[out_dim, in_dim])?;
     let b = s.get("bias", &[out_dim])?;
-    Ok(Linear::new(w, Some(b)))
+    Linear::new(w, Some(b), s.precision())
 }
 
 pub fn layer_norm(p: &mut Params, name: &str, dim: usize, eps: f64) -> Result<LayerNorm> {
@@ -101,8 +155,9 @@ const COLUMN_BUDGET: usize = 16 << 20;
 /// candle's CPU conv2d gathers its im2col tiles element by element, which made the conv heads
 /// the slowest part of the small networks.
 pub struct Conv3x3 {
-    /// (C_out, C_in·9)
+    /// (C_out, C_in·9), stored in `precision`
     weight: Tensor,
+    precision: Precision,
     /// (C_out, 1)
     bias: Tensor,
     cin: usize,
@@ -115,7 +170,8 @@ impl Conv3x3 {
         let w = s.get("weight", &[cout, cin, 3, 3])?;
         let b = s.get("bias", &[cout])?;
         Ok(Self {
-            weight: w.reshape((cout, cin * 9))?,
+            weight: s.precision().store(w.reshape((cout, cin * 9))?)?,
+            precision: s.precision(),
             bias: b.reshape((cout, 1))?,
             cin,
             cout,
@@ -163,7 +219,9 @@ impl Conv3x3 {
             }
         }
         let cols = Tensor::cat(&taps, 2)?.reshape((b, c * 9, len * w))?;
-        let y = self.weight.broadcast_left(b)?.matmul(&cols)?;
+        let y = self
+            .precision
+            .matmul(&self.weight.broadcast_left(b)?, &cols)?;
         Ok(y.broadcast_add(&self.bias)?
             .reshape((b, self.cout, len, w))?)
     }
@@ -173,8 +231,9 @@ impl Conv3x3 {
 /// (C_out·4, C_in) × (C_in, h·w) and an interleave of the four sub-pixel planes. candle's CPU
 /// transposed convolution is a scalar loop.
 pub struct ConvTranspose2x2 {
-    /// (C_out·4, C_in), rows in (o, dy, dx) order
+    /// (C_out·4, C_in), rows in (o, dy, dx) order, stored in `precision`
     weight: Tensor,
+    precision: Precision,
     /// (1, C_out, 1, 1)
     bias: Tensor,
     cout: usize,
@@ -191,7 +250,8 @@ impl ConvTranspose2x2 {
             .contiguous()?
             .reshape((cout * 4, cin))?;
         Ok(Self {
-            weight,
+            weight: s.precision().store(weight)?,
+            precision: s.precision(),
             bias: b.reshape((1, cout, 1, 1))?,
             cout,
         })
@@ -201,9 +261,8 @@ impl ConvTranspose2x2 {
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
         let (b, c, h, w) = x.dims4()?;
         let y = self
-            .weight
-            .broadcast_left(b)?
-            .matmul(&x.reshape((b, c, h * w))?)?; // (B, C_out·4, h·w)
+            .precision
+            .matmul(&self.weight.broadcast_left(b)?, &x.reshape((b, c, h * w))?)?; // (B, C_out·4, h·w)
         let y = y
             .reshape((b, self.cout, 2, 2, h, w))?
             .permute((0, 1, 4, 2, 5, 3))?
@@ -234,7 +293,11 @@ impl PatchEmbed {
         let w = s.get("weight", &[dim, in_chans, patch, patch])?;
         let b = s.get("bias", &[dim])?;
         Ok(Self {
-            proj: Linear::new(w.reshape((dim, in_chans * patch * patch))?, Some(b)),
+            proj: Linear::new(
+                w.reshape((dim, in_chans * patch * patch))?,
+                Some(b),
+                s.precision(),
+            )?,
             in_chans,
             patch,
         })

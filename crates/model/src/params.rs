@@ -1,9 +1,11 @@
-//! Where parameters come from: a checkpoint file (memory-mapped safetensors or PyTorch `.pth`),
+//! Where parameters come from: a checkpoint file (memory-mapped safetensors, each tensor's pages
+//! released once copied, or PyTorch `.pth`),
 //! an in-memory map, a shape recorder (the full-size manifests without allocating) or
 //! deterministic synthetic values (benchmarks). Modules ask for tensors by their official
 //! state-dict name and shape, in `state_dict()` order.
 
 use crate::error::{Ctx, ModelError, Result};
+use crate::precision::Precision;
 use candle_core::{DType, Device, Tensor};
 use std::collections::{BTreeMap, BTreeSet, HashMap};
 use std::path::{Path, PathBuf};
@@ -17,14 +19,27 @@ pub trait ParamSource {
 pub struct Params<'a> {
     src: &'a mut dyn ParamSource,
     prefix: String,
+    precision: Precision,
 }
 
 impl<'a> Params<'a> {
+    /// Parameters for an f32 network.
     pub fn new(src: &'a mut dyn ParamSource) -> Self {
+        Self::with_precision(src, Precision::F32)
+    }
+
+    /// Parameters for a network whose matrix products run in `precision`.
+    pub fn with_precision(src: &'a mut dyn ParamSource, precision: Precision) -> Self {
         Self {
             src,
             prefix: String::new(),
+            precision,
         }
+    }
+
+    /// The format of the network's matrix products.
+    pub fn precision(&self) -> Precision {
+        self.precision
     }
 
     /// A sub-scope: `pp("blocks").pp(3)` asks for `blocks.3.*`.
@@ -32,6 +47,7 @@ impl<'a> Params<'a> {
         Params {
             src: &mut *self.src,
             prefix: format!("{}{}.", self.prefix, name),
+            precision: self.precision,
         }
     }
 
@@ -40,6 +56,7 @@ impl<'a> Params<'a> {
         Params {
             src: self.src,
             prefix: format!("{}{}.", self.prefix, name),
+            precision: self.precision,
         }
     }
 
@@ -139,7 +156,7 @@ pub struct TensorEntry {
 }
 
 enum Backing {
-    Safetensors(candle_core::safetensors::MmapedSafetensors),
+    Safetensors(crate::mapped_safetensors::MappedSafetensors),
     Pth(candle_core::pickle::PthTensors),
     Memory(HashMap<String, Tensor>),
 }
@@ -258,15 +275,15 @@ impl WeightFile {
         } else {
             // SAFETY: the file is mapped read-only; it must not be truncated while in use, the
             // usual condition of every memory-mapped checkpoint reader.
-            let st = unsafe { candle_core::safetensors::MmapedSafetensors::new(path) }
-                .map_err(|e| bad(e.to_string()))?;
+            let st =
+                unsafe { crate::mapped_safetensors::MappedSafetensors::open(path) }.map_err(bad)?;
             let mut entries = Vec::new();
-            for (name, view) in st.tensors() {
-                let dtype = DType::try_from(view.dtype())
-                    .map_err(|e| bad(format!("tensor {name}: {e}")))?;
+            for (name, shape, dtype) in st.entries() {
+                let dtype =
+                    DType::try_from(dtype).map_err(|e| bad(format!("tensor {name}: {e}")))?;
                 entries.push(TensorEntry {
-                    name,
-                    shape: view.shape().to_vec(),
+                    name: name.to_string(),
+                    shape: shape.to_vec(),
                     dtype,
                 });
             }
@@ -321,9 +338,7 @@ impl WeightFile {
             reason: format!("tensor {name}: {reason}"),
         };
         let t = match &self.backing {
-            Backing::Safetensors(st) => st
-                .load(name, &Device::Cpu)
-                .map_err(|e| bad(e.to_string()))?,
+            Backing::Safetensors(st) => st.load(name, DType::F32).map_err(bad)?,
             Backing::Pth(p) => without_panics(|| p.get(name))
                 .map_err(|e| bad(e.to_string()))?
                 .ok_or_else(|| bad("not in file".into()))?,

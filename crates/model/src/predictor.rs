@@ -5,8 +5,9 @@
 use crate::config::{ModelConfig, Variant};
 use crate::error::{ModelError, Result};
 use crate::network::{Inputs, Network};
+use crate::precision::Precision;
 use crate::preprocess::{resize_depth, resize_rgb, rgb_planes};
-use crate::runner::load_network;
+use crate::runner::load_network_in;
 use crate::trace::Trace;
 use candle_core::{Device, Tensor};
 use geoff3d_core::predictor::{
@@ -291,12 +292,14 @@ impl Predictor for NetworkPredictor {
 }
 
 /// Load a predictor: `config` defaults to the full preset of `variant`; `device` is `cpu` or
-/// `cuda` (with the `cuda` feature).
+/// `cuda` (with the `cuda` feature); `precision` defaults to the device's
+/// ([`Precision::default_for`]: f32 on the CPU, bf16 on CUDA).
 pub fn load_predictor(
     variant: Variant,
     weights_path: &Path,
     config: Option<ModelConfig>,
     device: &str,
+    precision: Option<Precision>,
 ) -> Result<Box<dyn Predictor>> {
     let cfg = match config {
         Some(c) => c,
@@ -315,6 +318,7 @@ pub fn load_predictor(
         });
     }
     let device: Device = crate::device::device_from_name(device)?;
-    let (net, _) = load_network(&cfg, weights_path, &device)?;
+    let precision = precision.unwrap_or_else(|| Precision::default_for(&device));
+    let (net, _) = load_network_in(&cfg, weights_path, &device, precision)?;
     Ok(Box::new(NetworkPredictor::new(net, DEFAULT_MAX_VIEWS)))
 }

@@ -5,6 +5,7 @@ use crate::config::ModelConfig;
 use crate::error::{ModelError, Result};
 use crate::network::{Inputs, Network};
 use crate::params::{CheckpointSource, LoadReport, Params, WeightFile};
+use crate::precision::Precision;
 use crate::trace::Trace;
 use candle_core::{DType, Device, Tensor};
 use std::collections::{BTreeMap, HashMap};
@@ -16,15 +17,21 @@ fn is_harmless_unused(name: &str) -> bool {
     name == "encoder.mask_token" || name == "depth_encoder.mask_token"
 }
 
-/// Build `cfg`'s network from an open checkpoint. Fails, naming them, when parameters are
-/// missing or mis-shaped; unused file tensors are returned in the report.
+/// Build `cfg`'s network from an open checkpoint, its matrix products in `precision`. Fails,
+/// naming them, when parameters are missing or mis-shaped; unused file tensors are returned in
+/// the report.
 pub fn network_from_file(
     cfg: &ModelConfig,
     file: &WeightFile,
     device: &Device,
+    precision: Precision,
 ) -> Result<(Network, LoadReport)> {
     let mut src = CheckpointSource::new(file, device);
-    let net = Network::load(cfg, &mut Params::new(&mut src), device)?;
+    let net = Network::load(
+        cfg,
+        &mut Params::with_precision(&mut src, precision),
+        device,
+    )?;
     let mut report = src.finish();
     if !report.missing.is_empty() || !report.mismatched.is_empty() {
         return Err(ModelError::Weights {
@@ -40,14 +47,24 @@ pub fn network_from_file(
     Ok((net, report))
 }
 
-/// Build `cfg`'s network from a checkpoint path (safetensors or `.pth`).
+/// Build `cfg`'s f32 network from a checkpoint path (safetensors or `.pth`).
 pub fn load_network(
     cfg: &ModelConfig,
     weights: &Path,
     device: &Device,
 ) -> Result<(Network, LoadReport)> {
+    load_network_in(cfg, weights, device, Precision::F32)
+}
+
+/// Build `cfg`'s network from a checkpoint path, its matrix products in `precision`.
+pub fn load_network_in(
+    cfg: &ModelConfig,
+    weights: &Path,
+    device: &Device,
+    precision: Precision,
+) -> Result<(Network, LoadReport)> {
     let file = WeightFile::open(weights)?;
-    network_from_file(cfg, &file, device)
+    network_from_file(cfg, &file, device, precision)
 }
 
 fn mask(named: &HashMap<String, Tensor>, key: &str) -> Result<Option<Vec<bool>>> {

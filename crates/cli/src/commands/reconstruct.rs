@@ -66,6 +66,10 @@ pub struct RunOptions {
     /// Device of the network: cpu, or cuda (builds with the `cuda` feature).
     #[arg(long, default_value = "cpu")]
     pub device: String,
+    /// Number format of the network's matrix products: f32, bf16 or f16 [default: f32 on the
+    /// CPU, bf16 on cuda, as the reference autocasts].
+    #[arg(long, value_parser = parse_dtype)]
+    pub dtype: Option<geoff3d_model::Precision>,
     /// Alignment estimators.
     #[arg(long, value_enum, default_value = "ga")]
     pub align: AlignArg,
@@ -195,7 +199,14 @@ impl RunOptions {
                     .map(geoff3d_model::ModelConfig::from_preset_or_file)
                     .transpose()?;
                 let given_config = config.is_some();
-                geoff3d_model::predictor::load_predictor(variant, w, config, &self.device).map_err(
+                geoff3d_model::predictor::load_predictor(
+                    variant,
+                    w,
+                    config,
+                    &self.device,
+                    self.dtype,
+                )
+                .map_err(
                     |e| {
                         let hint = match &e {
                             geoff3d_model::ModelError::Weights { .. } if !given_config => format!(
@@ -424,6 +435,12 @@ pub fn run(args: ReconstructArgs) -> Result<()> {
     let report = reconstruct_scene(&args.scene, &args.out, &args.plan, &args.run, mode)?;
     print!("{}", summary(&report, &args.out));
     Ok(())
+}
+
+/// `--dtype`: f32, bf16 or f16.
+pub fn parse_dtype(s: &str) -> Result<geoff3d_model::Precision, String> {
+    s.parse()
+        .map_err(|e: geoff3d_model::ModelError| e.to_string())
 }
 
 #[cfg(test)]

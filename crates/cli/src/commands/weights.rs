@@ -2,7 +2,7 @@
 
 use anyhow::Context;
 use clap::{Args, Subcommand};
-use geoff3d_model::runner::{load_network, read_inputs, run_traced, write_outputs};
+use geoff3d_model::runner::{load_network_in, read_inputs, run_traced, write_outputs};
 use geoff3d_model::{inspect, ModelConfig};
 use std::path::PathBuf;
 
@@ -44,6 +44,10 @@ pub struct RunArgs {
     /// cpu, or cuda when built with the `cuda` feature.
     #[arg(long, default_value = "cpu")]
     pub device: String,
+    /// Number format of the matrix products: f32, bf16 or f16 [default: f32 on the CPU, bf16
+    /// on cuda].
+    #[arg(long, value_parser = crate::commands::reconstruct::parse_dtype)]
+    pub dtype: Option<geoff3d_model::Precision>,
 }
 
 pub fn run(cmd: WeightsCommand) -> anyhow::Result<()> {
@@ -86,7 +90,10 @@ fn run_inspect(args: InspectArgs) -> anyhow::Result<()> {
 fn run_forward(args: RunArgs) -> anyhow::Result<()> {
     let cfg = ModelConfig::from_preset_or_file(&args.config)?;
     let device = geoff3d_model::device::device_from_name(&args.device)?;
-    let (net, report) = load_network(&cfg, &args.weights, &device)?;
+    let precision = args
+        .dtype
+        .unwrap_or_else(|| geoff3d_model::Precision::default_for(&device));
+    let (net, report) = load_network_in(&cfg, &args.weights, &device, precision)?;
     if !report.unexpected.is_empty() {
         eprintln!(
             "note: {} unused tensors in {}",
@@ -101,7 +108,7 @@ fn run_forward(args: RunArgs) -> anyhow::Result<()> {
     write_outputs(&args.out, &outputs)
         .with_context(|| format!("writing {}", args.out.display()))?;
     println!(
-        "{} tensors written to {} (forward {secs:.3} s)",
+        "{} tensors written to {} (forward {secs:.3} s, {precision})",
         outputs.len(),
         args.out.display()
     );
