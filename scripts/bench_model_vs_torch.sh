@@ -47,6 +47,8 @@ python="$venv/bin/python"
 reference=scripts/bench_model_torch.py
 export RAYON_NUM_THREADS="$threads" OMP_NUM_THREADS="$threads" MKL_NUM_THREADS="$threads"
 
+# The reference prints notes (e.g. that its compiled RoPE is absent) before its JSON line.
+reference_case() { "$python" "$reference" "$@" | tail -n 1; }
 # Field `name` of a JSON line.
 json_field() { "$python" -c "import json,sys; print(json.loads(sys.argv[1])[sys.argv[2]])" "$1" "$2"; }
 # The number after `label` in a result line of the port's benchmark.
@@ -56,7 +58,7 @@ checkpoint() {
     local file="$bench_dir/$1.safetensors"
     if [ ! -f "$file" ]; then
         echo "writing the reference's random-initialised $1 state dict to $file" >&2
-        "$python" "$reference" "$1_n2" "$source_dir" --save-weights "$file" --threads "$threads"
+        "$python" "$reference" "$1_n2" "$source_dir" --save-weights "$file" --threads "$threads" >&2
     fi
     echo "$file"
 }
@@ -68,13 +70,13 @@ echo "|---|---:|---:|---:|---:|---:|---|"
 for case in "${cases[@]}"; do
     before=$(cut -d' ' -f1 /proc/loadavg)
     if [[ "$case" == attn_* ]]; then
-        ref=$("$python" "$reference" "$case" "$source_dir" --threads "$threads")
+        ref=$(reference_case "$case" "$source_dir" --threads "$threads")
         out=$("$port" "$case")
         port_s=$(sed -E 's/.*fused ([0-9.]+) s.*/\1/' <<<"$out")
         port_rss=$(port_field "$out" "peak RSS")
     else
         weights=$(checkpoint "${case%%_n*}")
-        ref=$("$python" "$reference" "$case" "$source_dir" --weights "$weights" --threads "$threads")
+        ref=$(reference_case "$case" "$source_dir" --weights "$weights" --threads "$threads")
         out=$("$port" "$case" --weights "$weights")
         port_s=$(port_field "$out" "median")
         port_rss=$(port_field "$out" "peak RSS")

@@ -91,3 +91,39 @@ fn run_writes_fixture_named_outputs() {
     assert!(!bad.status.success());
     assert!(String::from_utf8_lossy(&bad.stderr).contains("mis-shaped"));
 }
+
+#[test]
+fn run_takes_a_dtype_and_refuses_an_unknown_one() {
+    let dir = fixtures().join("pi3_tiny");
+    let tmp = tempfile::tempdir().unwrap();
+    let run = |dtype: &str| {
+        geoff3d()
+            .args(["weights", "run", "--config"])
+            .arg(dir.join("config.json"))
+            .arg("--weights")
+            .arg(dir.join("weights.safetensors"))
+            .arg("--inputs")
+            .arg(dir.join("inputs.safetensors"))
+            .arg("--out")
+            .arg(tmp.path().join(format!("{dtype}.safetensors")))
+            .args(["--dtype", dtype])
+            .output()
+            .unwrap()
+    };
+    let out = run("bf16");
+    ok(&out);
+    assert!(String::from_utf8_lossy(&out.stdout).contains("bf16"));
+    let f32_out = run("f32");
+    ok(&f32_out);
+    // The two runs really differ (bf16 rounds every product).
+    let a = std::fs::read(tmp.path().join("bf16.safetensors")).unwrap();
+    let b = std::fs::read(tmp.path().join("f32.safetensors")).unwrap();
+    assert_ne!(a, b);
+    let bad = run("int8");
+    assert!(!bad.status.success());
+    let err = String::from_utf8_lossy(&bad.stderr);
+    assert!(
+        err.contains("int8") && err.contains("f32, bf16, f16"),
+        "{err}"
+    );
+}

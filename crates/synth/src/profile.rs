@@ -105,6 +105,20 @@ pub struct Profile {
     pub depth_prior: DepthPrior,
     pub confidence: Confidence,
     pub free_frame: FreeFrame,
+    /// Optional; absent in the shipped profiles.
+    #[serde(default)]
+    pub timing: Timing,
+}
+
+/// Wall time the simulated predictor spends per chunk on top of its own computation. It takes
+/// no CPU (the thread sleeps), standing in for a network running on an accelerator, so the
+/// work SLRF does around the predictor can be measured against a known predictor time.
+#[derive(Clone, Debug, Default, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Timing {
+    /// Seconds per chunk prediction (default 0).
+    #[serde(default)]
+    pub seconds_per_chunk: f64,
 }
 
 fn parse_table(text: &str, source: &str) -> Result<toml::Table, SynthError> {
@@ -261,6 +275,7 @@ impl Profile {
                 "free_frame.translation_sigma",
                 self.free_frame.translation_sigma,
             ),
+            ("timing.seconds_per_chunk", self.timing.seconds_per_chunk),
         ];
         for (key, v) in sigmas {
             if !(v.is_finite() && v >= 0.0) {

@@ -439,6 +439,10 @@ impl Predictor for SimulatedPredictor {
         if input.views.is_empty() {
             return Err(PredictError::Failed("empty chunk".into()));
         }
+        let latency = self.profile.timing.seconds_per_chunk;
+        if latency > 0.0 {
+            std::thread::sleep(std::time::Duration::from_secs_f64(latency));
+        }
         if !(input.scale.is_finite()
             && input.scale > 0.0
             && input.centre.iter().all(|x| x.is_finite()))

@@ -245,6 +245,10 @@ pub struct ScaleArgs {
     /// Working directory (scene and run; several GB at the defaults) [default: temporary].
     #[arg(long)]
     pub work: Option<PathBuf>,
+    /// The predictor, as for `reconstruct` (e.g. `simulated:PROFILE.toml` with a
+    /// `[timing] seconds_per_chunk` to stand in for a network's time).
+    #[arg(long, default_value = "simulated")]
+    pub predictor: String,
 }
 
 /// Generate the scene here, then reconstruct it in a child process so that its peak RSS is
@@ -276,6 +280,7 @@ pub fn scale(args: ScaleArgs) -> Result<()> {
         .arg("--out")
         .arg(&out)
         .args(["--force", "--perturb", "paper", "--voxel", &args.voxel])
+        .args(["--predictor", &args.predictor])
         .status()?;
     let wall = t.elapsed().as_secs_f64();
     if !status.success() {
@@ -288,7 +293,10 @@ pub fn scale(args: ScaleArgs) -> Result<()> {
     let before: Vec<(String, f64)> =
         serde_json::from_value(t["before"].clone()).unwrap_or_default();
     let predictor = f("predictor");
-    println!("Whole pipeline on a SIMULATED block survey: {} views at {}×{}, simulated:anchored predictor, voxel {}", args.views, args.width, args.height, args.voxel);
+    println!(
+        "Whole pipeline on a SIMULATED block survey: {} views at {}×{}, predictor {}, voxel {}",
+        args.views, args.width, args.height, args.predictor, args.voxel
+    );
     println!();
     println!("| stage | seconds | share |");
     println!("|---|---:|---:|");
@@ -296,12 +304,18 @@ pub fn scale(args: ScaleArgs) -> Result<()> {
     for (name, s) in &before {
         row(name, *s);
     }
-    row("inference: predictor calls", predictor);
+    row("inference: chunk loop wall time", f("inference"));
+    row("inference: predictor calls (summed)", predictor);
+    // Artifact writes and image decoding run beside the predictor, so the loop's time beyond
+    // the predictor is what they (and the priors, cache and anchoring) did not hide.
     row(
-        "inference: priors, depth cache, leaf anchoring",
-        f("inference") - predictor - f("chunk_io"),
+        "inference: loop time beyond the predictor",
+        f("inference") - predictor,
     );
-    row("inference: chunk artifact I/O", f("chunk_io"));
+    row(
+        "inference: chunk artifact I/O (summed; writes run beside the predictor)",
+        f("chunk_io"),
+    );
     row("post-alignment + global alignment", f("alignment"));
     row("fusion", f("fusion"));
     row("export (PLY, LAZ, cameras, COLMAP)", f("export"));

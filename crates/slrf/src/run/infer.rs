@@ -6,6 +6,7 @@
 
 use super::depth_cache::DepthCache;
 use super::normalise::Normalisation;
+use super::pipeline::{read_images, ArtifactWriter, ChunkImages, Prefetch};
 use super::{Progress, RunSettings};
 use crate::align::estimate::{Estimate, Estimator};
 use crate::align::leaf_align;
@@ -19,7 +20,6 @@ use geoff3d_io::chunk_artifact::{
     ArtifactMeta, ArtifactView, ArtifactViewMeta, ChunkArtifact, ARTIFACT_VERSION,
 };
 use geoff3d_io::depth::resize_nearest;
-use geoff3d_io::rgb::read_rgb_at;
 use geoff3d_io::Scene;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -150,6 +150,7 @@ impl InferContext<'_> {
         chunk: &PlanChunk,
         views: &[usize],
         state: &InferState,
+        images: ChunkImages,
     ) -> Result<(ChunkInput, usize, bool), String> {
         // Views of another size than the chunk's are resized to it (see chunk_working_size).
         let caps = self.predictor.capabilities();
@@ -162,24 +163,14 @@ impl InferContext<'_> {
             })
             .collect::<Result<_, _>>()?;
         let norm = Normalisation::from_priors(&priors);
+        let mut images = images?;
         let mut n_depth = 0;
         let mut with_k = false;
         let mut cviews = Vec::with_capacity(views.len());
         let (w, h) = chunk_working_size(self.scene, views, self.settings.max_side);
         for (pos, &i) in views.iter().enumerate() {
             let v = &self.scene.views[i];
-            if v.width == 0 || v.height == 0 {
-                return Err(format!("view {}: image size unknown", v.name));
-            }
-            let image = if caps.needs_images {
-                let path = v
-                    .image_path
-                    .as_ref()
-                    .ok_or_else(|| format!("view {}: no image file", v.name))?;
-                Some(read_rgb_at(path, w, h).map_err(|e| e.to_string())?)
-            } else {
-                None
-            };
+            let image = images[pos].take();
             let intrinsics = match state.policy {
                 IntrinsicsPolicy::Known => v.intrinsics.map(|k| k.resized(w, h)),
                 IntrinsicsPolicy::Bootstrap => {
@@ -237,6 +228,71 @@ impl InferContext<'_> {
             n_depth,
             with_k,
         ))
+    }
+
+    /// The artifact of a predicted chunk: its views, leaf anchoring and record.
+    #[allow(clippy::too_many_arguments)]
+    fn artifact_of(
+        &self,
+        chunk: &PlanChunk,
+        views: &[usize],
+        input: &ChunkInput,
+        pred: Vec<ArtifactView>,
+        frame: OutputFrame,
+        n_depth: usize,
+        with_k: bool,
+        attempts: usize,
+        seconds: f64,
+    ) -> ChunkArtifact {
+        let centres: Vec<Vec3> = pred.iter().map(|v| v.c2w.t).collect();
+        let priors: Vec<Vec3> = views
+            .iter()
+            .map(|&i| {
+                self.scene.views[i]
+                    .translation_prior
+                    .expect("checked when building the input")
+            })
+            .collect();
+        let leaf = leaf_align(
+            &centres,
+            &priors,
+            self.leaf_estimator(frame),
+            self.settings.seed,
+            chunk.id,
+        );
+        let record = ChunkRecord {
+            leaf,
+            median_gsd: median_gsd(&pred),
+            depth_priors: n_depth,
+            intrinsics_prior: with_k,
+            predict_seconds: seconds,
+            attempts,
+        };
+        ChunkArtifact {
+            meta: ArtifactMeta {
+                version: ARTIFACT_VERSION,
+                chunk_id: chunk.id,
+                key: chunk.key.clone(),
+                predictor: self.predictor.name(),
+                frame,
+                norm_centre: input.centre.into(),
+                norm_scale: input.scale,
+                run_fingerprint: self.fingerprint.to_string(),
+                views: input
+                    .views
+                    .iter()
+                    .map(|v| ArtifactViewMeta {
+                        name: v.name.clone(),
+                        scene_index: v.scene_index,
+                        is_core: v.is_core,
+                        width: v.width,
+                        height: v.height,
+                    })
+                    .collect(),
+                extra: serde_json::to_value(&record).expect("record serialises"),
+            },
+            views: pred,
+        }
     }
 
     /// Predict and de-normalise one chunk, retrying once.
@@ -307,7 +363,8 @@ pub struct InferSummary {
     pub peak_cache_entries: usize,
 }
 
-/// Run (or read back) every chunk in order.
+/// Run (or read back) every chunk in order. While the predictor runs a chunk, the next
+/// chunk's images are decoded and the last artifact is written beside it (see `pipeline`).
 pub fn run_chunks(ctx: &InferContext, progress: &(dyn Fn(&Progress) + Sync)) -> InferSummary {
     let plan = ctx.plan;
     let caps = ctx.predictor.capabilities();
@@ -322,155 +379,132 @@ pub fn run_chunks(ctx: &InferContext, progress: &(dyn Fn(&Progress) + Sync)) -> 
     let total_views: usize = all.iter().map(Vec::len).sum();
     let mut views_done = 0;
     let mut outcomes = Vec::with_capacity(plan.chunks.len());
-    for (k, chunk) in plan.chunks.iter().enumerate() {
-        let views = &all[k];
-        let path = geoff3d_io::chunk_artifact::artifact_path(ctx.chunks_dir, chunk.id);
-        let mut io_seconds = 0.0;
-        let mut status = ChunkStatus::Predicted;
-        let mut artifact: Option<ChunkArtifact> = None;
-        let mut error = None;
-        if ctx.resume && path.exists() {
-            let t0 = Instant::now();
-            match ChunkArtifact::read(&path) {
-                Ok(a)
-                    if a.meta.run_fingerprint == ctx.fingerprint
-                        && a.meta
-                            .views
-                            .iter()
-                            .map(|v| v.scene_index)
-                            .eq(views.iter().copied()) =>
-                {
-                    artifact = Some(a);
-                    status = ChunkStatus::Resumed;
+    let artifact_path =
+        |k: usize| geoff3d_io::chunk_artifact::artifact_path(ctx.chunks_dir, plan.chunks[k].id);
+    // A chunk is predicted unless a resumed run finds its artifact; only those get their images
+    // decoded ahead.
+    let will_predict = |k: usize| !(ctx.resume && artifact_path(k).exists());
+    let size_of = |k: usize| chunk_working_size(ctx.scene, &all[k], ctx.settings.max_side);
+    std::thread::scope(|scope| {
+        let writer = ArtifactWriter::start(scope);
+        let mut prefetch: Option<Prefetch> = None;
+        for (k, chunk) in plan.chunks.iter().enumerate() {
+            let views = &all[k];
+            let path = artifact_path(k);
+            let mut io_seconds = 0.0;
+            let mut status = ChunkStatus::Predicted;
+            let mut artifact: Option<ChunkArtifact> = None;
+            let mut error = None;
+            if ctx.resume && path.exists() {
+                let t0 = Instant::now();
+                match ChunkArtifact::read(&path) {
+                    Ok(a)
+                        if a.meta.run_fingerprint == ctx.fingerprint
+                            && a.meta
+                                .views
+                                .iter()
+                                .map(|v| v.scene_index)
+                                .eq(views.iter().copied()) =>
+                    {
+                        artifact = Some(a);
+                        status = ChunkStatus::Resumed;
+                    }
+                    Ok(_) => state.notes.push(format!(
+                        "chunk {}: artifact from other settings, predicted again",
+                        chunk.id
+                    )),
+                    Err(e) => state.notes.push(format!(
+                        "chunk {}: unreadable artifact ({e}), predicted again",
+                        chunk.id
+                    )),
                 }
-                Ok(_) => state.notes.push(format!(
-                    "chunk {}: artifact from other settings, predicted again",
-                    chunk.id
-                )),
-                Err(e) => state.notes.push(format!(
-                    "chunk {}: unreadable artifact ({e}), predicted again",
-                    chunk.id
-                )),
+                io_seconds += t0.elapsed().as_secs_f64();
             }
-            io_seconds += t0.elapsed().as_secs_f64();
-        }
-        if artifact.is_none() {
-            let (w, h) = chunk_working_size(ctx.scene, views, ctx.settings.max_side);
-            let resized = views
-                .iter()
-                .filter(|&&i| {
-                    let v = &ctx.scene.views[i];
-                    working_size(v.width, v.height, ctx.settings.max_side, PATCH) != (w, h)
-                })
-                .count();
-            if resized > 0 {
-                state.notes.push(format!(
-                    "chunk {}: {resized} views of another image size resized to the chunk's {w}×{h} (intrinsics scaled per axis)",
-                    chunk.id
-                ));
-            }
-            match ctx.build_input(chunk, views, &state) {
-                Err(e) => error = Some(e),
-                Ok((input, n_depth, with_k)) => {
-                    let (result, attempts, seconds) = ctx.predict(&input);
-                    match result {
-                        Err(e) => {
+            if artifact.is_none() {
+                let (w, h) = size_of(k);
+                let resized = views
+                    .iter()
+                    .filter(|&&i| {
+                        let v = &ctx.scene.views[i];
+                        working_size(v.width, v.height, ctx.settings.max_side, PATCH) != (w, h)
+                    })
+                    .count();
+                if resized > 0 {
+                    state.notes.push(format!(
+                        "chunk {}: {resized} views of another image size resized to the chunk's {w}×{h} (intrinsics scaled per axis)",
+                        chunk.id
+                    ));
+                }
+                let images = prefetch
+                    .take()
+                    .and_then(|p| p.take(k))
+                    .unwrap_or_else(|| read_images(ctx.scene, views, (w, h), caps.needs_images));
+                if caps.needs_images {
+                    prefetch = (k + 1..plan.chunks.len())
+                        .find(|&j| will_predict(j))
+                        .map(|j| Prefetch::start(scope, j, ctx.scene, all[j].clone(), size_of(j)));
+                }
+                match ctx.build_input(chunk, views, &state, images) {
+                    Err(e) => error = Some(e),
+                    Ok((input, n_depth, with_k)) => match ctx.predict(&input) {
+                        (Err(e), attempts, _) => {
                             error =
                                 Some(format!("prediction failed after {attempts} attempts: {e}"))
                         }
-                        Ok((pred, frame)) => {
-                            let centres: Vec<Vec3> = pred.iter().map(|v| v.c2w.t).collect();
-                            let priors: Vec<Vec3> = views
-                                .iter()
-                                .map(|&i| {
-                                    ctx.scene.views[i]
-                                        .translation_prior
-                                        .expect("checked when building the input")
-                                })
-                                .collect();
-                            let leaf = leaf_align(
-                                &centres,
-                                &priors,
-                                ctx.leaf_estimator(frame),
-                                ctx.settings.seed,
-                                chunk.id,
-                            );
-                            let record = ChunkRecord {
-                                leaf,
-                                median_gsd: median_gsd(&pred),
-                                depth_priors: n_depth,
-                                intrinsics_prior: with_k,
-                                predict_seconds: seconds,
-                                attempts,
-                            };
-                            let a = ChunkArtifact {
-                                meta: ArtifactMeta {
-                                    version: ARTIFACT_VERSION,
-                                    chunk_id: chunk.id,
-                                    key: chunk.key.clone(),
-                                    predictor: ctx.predictor.name(),
-                                    frame,
-                                    norm_centre: input.centre.into(),
-                                    norm_scale: input.scale,
-                                    run_fingerprint: ctx.fingerprint.to_string(),
-                                    views: input
-                                        .views
-                                        .iter()
-                                        .map(|v| ArtifactViewMeta {
-                                            name: v.name.clone(),
-                                            scene_index: v.scene_index,
-                                            is_core: v.is_core,
-                                            width: v.width,
-                                            height: v.height,
-                                        })
-                                        .collect(),
-                                    extra: serde_json::to_value(&record)
-                                        .expect("record serialises"),
-                                },
-                                views: pred,
-                            };
-                            let t0 = Instant::now();
-                            if let Err(e) = a.write(&path) {
-                                error = Some(format!("cannot write the chunk artifact: {e}"));
-                            } else {
-                                artifact = Some(a);
-                            }
-                            io_seconds += t0.elapsed().as_secs_f64();
+                        (Ok((pred, frame)), attempts, seconds) => {
+                            artifact = Some(ctx.artifact_of(
+                                chunk, views, &input, pred, frame, n_depth, with_k, attempts,
+                                seconds,
+                            ));
                         }
-                    }
+                    },
                 }
             }
+            let record = artifact
+                .as_ref()
+                .and_then(|a| serde_json::from_value::<ChunkRecord>(a.meta.extra.clone()).ok());
+            if let Some(cache) = state.cache.as_mut() {
+                cache.chunk_done(views);
+            }
+            if let (Some(a), Some(r)) = (&artifact, &record) {
+                update_cache_and_intrinsics(&mut state, a, r, ctx.settings.confidence_drop);
+            }
+            views_done += views.len();
+            let failed = artifact.is_none() || record.is_none();
+            if failed && error.is_none() {
+                error = Some("artifact metadata unreadable".into());
+            }
+            if let (ChunkStatus::Predicted, Some(a)) = (status, artifact) {
+                // Written while the next chunk predicts. The depth cache already holds this
+                // chunk's maps, so if the write fails the later chunks keep the priors they
+                // took from it; the chunk itself is reported failed below.
+                writer.submit(k, path, a);
+            }
+            outcomes.push(ChunkOutcome {
+                id: chunk.id,
+                key: chunk.key.clone(),
+                status: if failed { ChunkStatus::Failed } else { status },
+                error,
+                record,
+                io_seconds,
+            });
+            progress(&Progress::Chunk {
+                done: k + 1,
+                total: plan.chunks.len(),
+                views_done,
+                views_total: total_views,
+                failed,
+            });
         }
-        let record = artifact
-            .as_ref()
-            .and_then(|a| serde_json::from_value::<ChunkRecord>(a.meta.extra.clone()).ok());
-        if let Some(cache) = state.cache.as_mut() {
-            cache.chunk_done(views);
+        for written in writer.finish() {
+            let outcome = &mut outcomes[written.index];
+            outcome.io_seconds += written.seconds;
+            if let Some(e) = written.error {
+                outcome.status = ChunkStatus::Failed;
+                outcome.error = Some(e);
+            }
         }
-        if let (Some(a), Some(r)) = (&artifact, &record) {
-            update_cache_and_intrinsics(&mut state, a, r, ctx.settings.confidence_drop);
-        }
-        views_done += views.len();
-        let failed = artifact.is_none() || record.is_none();
-        if failed && error.is_none() {
-            error = Some("artifact metadata unreadable".into());
-        }
-        outcomes.push(ChunkOutcome {
-            id: chunk.id,
-            key: chunk.key.clone(),
-            status: if failed { ChunkStatus::Failed } else { status },
-            error,
-            record,
-            io_seconds,
-        });
-        progress(&Progress::Chunk {
-            done: k + 1,
-            total: plan.chunks.len(),
-            views_done,
-            views_total: total_views,
-            failed,
-        });
-    }
+    });
     if let Some(c) = &state.cache {
         state.peak_cache_entries = c.peak_entries();
     }

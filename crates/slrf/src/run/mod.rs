@@ -9,6 +9,7 @@ pub mod infer;
 pub mod memory;
 pub mod normalise;
 pub mod outputs;
+pub mod pipeline;
 pub mod report;
 pub mod store;
 
