@@ -87,13 +87,20 @@ def attention_case():
     heads, hd, keys, rows = 16, 64, 30 * (37 * 28 + 5), 2048
 
     def t(length, scale):
-        return torch.from_numpy((uniform(heads * length * hd) - 0.5) * scale).reshape(1, heads, length, hd)
+        return torch.from_numpy((uniform(heads * length * hd) - 0.5) * scale).reshape(
+            1, heads, length, hd
+        )
 
     q, k, v = t(rows, 2.0), t(keys, 2.0), t(keys, 1.0)
     with torch.no_grad():
         median, times = median_runs(lambda: F.scaled_dot_product_attention(q, k, v), 3)
     flop = 4.0 * rows * keys * hd * heads
-    return {"median_s": median, "runs_s": times, "gflops": flop / median / 1e9, "full_layer_s": median * keys / rows}
+    return {
+        "median_s": median,
+        "runs_s": times,
+        "gflops": flop / median / 1e9,
+        "full_layer_s": median * keys / rows,
+    }
 
 
 def main():
@@ -128,7 +135,10 @@ def main():
     if a.save_weights:
         from safetensors.torch import save_file
 
-        save_file({k: v.detach().contiguous().float() for k, v in model.state_dict().items()}, a.save_weights)
+        save_file(
+            {k: v.detach().contiguous().float() for k, v in model.state_dict().items()},
+            a.save_weights,
+        )
         return
     if a.weights:
         from safetensors.torch import load_file
