@@ -124,7 +124,9 @@ impl Mlp {
     }
 
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        Ok(self.fc2.forward(&self.fc1.forward(x)?.gelu_erf()?)?)
+        Ok(self
+            .fc2
+            .forward(&crate::gelu::gelu_erf(&self.fc1.forward(x)?)?)?)
     }
 }
 

@@ -12,6 +12,7 @@ pub mod config;
 pub mod device;
 pub mod error;
 pub mod fused_attention;
+pub mod gelu;
 pub mod heads;
 pub mod inspect;
 pub mod layers;

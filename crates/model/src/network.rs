@@ -78,7 +78,9 @@ impl WorldMlp {
     }
 
     fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        Ok(self.l2.forward(&self.l0.forward(x)?.gelu_erf()?)?)
+        Ok(self
+            .l2
+            .forward(&crate::gelu::gelu_erf(&self.l0.forward(x)?)?)?)
     }
 }
 

@@ -22,7 +22,7 @@ const C4: f32 = 0.009_618_129;
 const C5: f32 = 0.001_333_355_8;
 const C6: f32 = 0.000_154_035_3;
 
-/// 2^y for y ≤ 0 (larger arguments are not needed: scores are shifted by their maximum).
+/// 2^y for y ≤ ½ (softmax arguments are ≤ 0: scores are shifted by their maximum).
 #[inline(always)]
 fn exp2_nonpositive(y: f32) -> f32 {
     let y = if y < EXP2_FLOOR { EXP2_FLOOR } else { y };
@@ -154,7 +154,9 @@ impl RowKernels {
     }
 }
 
-/// 2^y for y ≤ 0 with the same polynomial (the rescaling of the running sums).
+/// 2^y for y ≤ ½ with the same polynomial (the rescaling of the running sums, GELU's erfc);
+/// inlined so that loops over it vectorise.
+#[inline(always)]
 pub fn exp2_scalar(y: f32) -> f32 {
     exp2_nonpositive(y)
 }

@@ -12,6 +12,7 @@ use candle_core::{CpuStorage, CustomOp3, Layout, Shape};
 use exp::RowKernels;
 use rayon::prelude::*;
 
+pub use exp::exp2_scalar;
 pub use exp::RowKernels as SoftmaxKernels;
 
 /// Query rows per task: enough rows to amortise packing each key tile, few enough that a
