@@ -13,7 +13,8 @@ use rayon::prelude::*;
 const TASK: usize = 1 << 14;
 
 /// Coefficients of erfc(z) ≈ t·exp(−z² + P(t)), t = 1 / (1 + z/2), z ≥ 0 (Numerical Recipes
-/// `erfcc`), highest power first.
+/// `erfcc`), highest power first, as published (f32 rounds the last digits).
+#[allow(clippy::excessive_precision)]
 const P: [f32; 10] = [
     0.170_872_77,
     -0.822_152_23,
