@@ -44,12 +44,13 @@ fn inspect_reports_variant_count_and_keys() {
     );
 }
 
-#[test]
-fn run_writes_fixture_named_outputs() {
-    let dir = fixtures().join("pi3_tiny");
-    let tmp = tempfile::tempdir().unwrap();
-    let out_path = tmp.path().join("out.safetensors");
-    let out = geoff3d()
+/// `geoff3d weights run` on a fixture's config, weights and inputs, writing `out`.
+fn run_fixture(
+    dir: &std::path::Path,
+    out: &std::path::Path,
+    extra: &[&str],
+) -> std::process::Output {
+    geoff3d()
         .args(["weights", "run", "--config"])
         .arg(dir.join("config.json"))
         .arg("--weights")
@@ -57,9 +58,18 @@ fn run_writes_fixture_named_outputs() {
         .arg("--inputs")
         .arg(dir.join("inputs.safetensors"))
         .arg("--out")
-        .arg(&out_path)
+        .arg(out)
+        .args(extra)
         .output()
-        .unwrap();
+        .unwrap()
+}
+
+#[test]
+fn run_writes_fixture_named_outputs() {
+    let dir = fixtures().join("pi3_tiny");
+    let tmp = tempfile::tempdir().unwrap();
+    let out_path = tmp.path().join("out.safetensors");
+    let out = run_fixture(&dir, &out_path, &[]);
     ok(&out);
     let bytes = std::fs::read(&out_path).unwrap();
     let header_len = u64::from_le_bytes(bytes[..8].try_into().unwrap()) as usize;
@@ -97,18 +107,8 @@ fn run_takes_a_dtype_and_refuses_an_unknown_one() {
     let dir = fixtures().join("pi3_tiny");
     let tmp = tempfile::tempdir().unwrap();
     let run = |dtype: &str| {
-        geoff3d()
-            .args(["weights", "run", "--config"])
-            .arg(dir.join("config.json"))
-            .arg("--weights")
-            .arg(dir.join("weights.safetensors"))
-            .arg("--inputs")
-            .arg(dir.join("inputs.safetensors"))
-            .arg("--out")
-            .arg(tmp.path().join(format!("{dtype}.safetensors")))
-            .args(["--dtype", dtype])
-            .output()
-            .unwrap()
+        let out = tmp.path().join(format!("{dtype}.safetensors"));
+        run_fixture(&dir, &out, &["--dtype", dtype])
     };
     let out = run("bf16");
     ok(&out);

@@ -249,11 +249,10 @@ impl ChunkArtifact {
     }
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    fn sample() -> ChunkArtifact {
+impl ChunkArtifact {
+    /// A small two-view artifact with every field set (one core view, one with per-pixel
+    /// rays): the round-trip tests' sample and the fuzzer's seed.
+    pub fn example() -> ChunkArtifact {
         let view = |name: &str, idx: usize, core: bool, rays: bool| {
             let (w, h) = (4u32, 3u32);
             let depth = Map2 {
@@ -304,12 +303,17 @@ mod tests {
             views: vec![v0, v1],
         }
     }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
 
     #[test]
     fn round_trip_is_exact_and_deterministic() {
         let dir = tempfile::tempdir().unwrap();
         let p = artifact_path(dir.path(), 7);
-        let a = sample();
+        let a = ChunkArtifact::example();
         a.write(&p).unwrap();
         let b = ChunkArtifact::read(&p).unwrap();
         assert_eq!(a, b);
@@ -320,7 +324,7 @@ mod tests {
     fn truncated_or_foreign_files_are_errors() {
         let dir = tempfile::tempdir().unwrap();
         let p = dir.path().join("x.safetensors");
-        let bytes = sample().encode().unwrap();
+        let bytes = ChunkArtifact::example().encode().unwrap();
         std::fs::write(&p, &bytes[..bytes.len() / 2]).unwrap();
         let e = ChunkArtifact::read(&p).unwrap_err().to_string();
         assert!(

@@ -7,12 +7,10 @@
 use super::fuzz_mutate::{input_for, InputKind};
 use anyhow::{bail, Context, Result};
 use clap::Args;
-use geoff3d_core::predictor::{Map2, OutputFrame};
-use geoff3d_core::rotation::{c2w_from_yaw_pitch_roll_deg, rot_z};
+use geoff3d_core::predictor::Map2;
+use geoff3d_core::rotation::c2w_from_yaw_pitch_roll_deg;
 use geoff3d_core::{Geodetic, Pinhole, Se3, Vec3};
-use geoff3d_io::chunk_artifact::{
-    ArtifactMeta, ArtifactView, ArtifactViewMeta, ChunkArtifact, ARTIFACT_VERSION,
-};
+use geoff3d_io::chunk_artifact::ChunkArtifact;
 use geoff3d_io::ply::{encode_ply, CoordPrecision, PointCloud};
 use std::cell::OnceCell;
 use std::fmt::Display;
@@ -534,51 +532,11 @@ fn npy_seeds() -> Vec<Vec<u8>> {
     ]
 }
 
-fn sample_view(name: &str, scene_index: usize, rays: bool) -> (ArtifactViewMeta, ArtifactView) {
-    let (w, h) = (4u32, 3u32);
-    let map = |f: fn(f32) -> f32| Map2 {
-        width: w,
-        height: h,
-        data: (0..w * h).map(|i| f(i as f32)).collect(),
-    };
-    (
-        ArtifactViewMeta {
-            name: name.into(),
-            scene_index,
-            is_core: !rays,
-            width: w,
-            height: h,
-        },
-        ArtifactView {
-            c2w: Se3::new(rot_z(0.7), Vec3::new(1.0, -2.0, 90.5)),
-            intrinsics: Pinhole::new(3.1, 3.2, 2.0, 1.5, w, h),
-            depth: map(|x| x * 0.5),
-            confidence: map(|x| 1.0 / (1.0 + x)),
-            rays: rays.then(|| (0..w * h).map(|x| [x as f32, -(x as f32)]).collect()),
-        },
-    )
-}
-
 /// A two-view chunk artifact (one view with per-pixel rays), written by the safetensors crate.
 fn chunk_artifact_seed() -> Result<Vec<u8>> {
-    let (m0, v0) = sample_view("a.png", 3, false);
-    let (m1, v1) = sample_view("b.png", 9, true);
-    let artifact = ChunkArtifact {
-        meta: ArtifactMeta {
-            version: ARTIFACT_VERSION,
-            chunk_id: 7,
-            key: "010".into(),
-            predictor: "simulated:anchored".into(),
-            frame: OutputFrame::World,
-            norm_centre: [1.0, 2.0, 3.0],
-            norm_scale: 12.5,
-            run_fingerprint: "abc".into(),
-            views: vec![m0, m1],
-            extra: serde_json::json!({"leaf": {"s": 1.0}}),
-        },
-        views: vec![v0, v1],
-    };
-    artifact.encode().map_err(anyhow::Error::msg)
+    ChunkArtifact::example()
+        .encode()
+        .map_err(anyhow::Error::msg)
 }
 
 /// A safetensors file laid out by hand with one tensor of each dtype a checkpoint may hold

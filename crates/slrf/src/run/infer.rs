@@ -150,6 +150,7 @@ impl InferContext<'_> {
         chunk: &PlanChunk,
         views: &[usize],
         state: &InferState,
+        (w, h): (u32, u32),
         images: ChunkImages,
     ) -> Result<(ChunkInput, usize, bool), String> {
         // Views of another size than the chunk's are resized to it (see chunk_working_size).
@@ -167,7 +168,6 @@ impl InferContext<'_> {
         let mut n_depth = 0;
         let mut with_k = false;
         let mut cviews = Vec::with_capacity(views.len());
-        let (w, h) = chunk_working_size(self.scene, views, self.settings.max_side);
         for (pos, &i) in views.iter().enumerate() {
             let v = &self.scene.views[i];
             let image = images[pos].take();
@@ -444,7 +444,7 @@ pub fn run_chunks(ctx: &InferContext, progress: &(dyn Fn(&Progress) + Sync)) -> 
                         .find(|&j| will_predict(j))
                         .map(|j| Prefetch::start(scope, j, ctx.scene, all[j].clone(), size_of(j)));
                 }
-                match ctx.build_input(chunk, views, &state, images) {
+                match ctx.build_input(chunk, views, &state, (w, h), images) {
                     Err(e) => error = Some(e),
                     Ok((input, n_depth, with_k)) => match ctx.predict(&input) {
                         (Err(e), attempts, _) => {
