@@ -50,11 +50,21 @@ fn run_fixture(
     out: &std::path::Path,
     extra: &[&str],
 ) -> std::process::Output {
+    run_with_weights(dir, &dir.join("weights.safetensors"), out, extra)
+}
+
+/// The same with other weights for the fixture's config.
+fn run_with_weights(
+    dir: &std::path::Path,
+    weights: &std::path::Path,
+    out: &std::path::Path,
+    extra: &[&str],
+) -> std::process::Output {
     geoff3d()
         .args(["weights", "run", "--config"])
         .arg(dir.join("config.json"))
         .arg("--weights")
-        .arg(dir.join("weights.safetensors"))
+        .arg(weights)
         .arg("--inputs")
         .arg(dir.join("inputs.safetensors"))
         .arg("--out")
@@ -126,4 +136,67 @@ fn run_takes_a_dtype_and_refuses_an_unknown_one() {
         err.contains("int8") && err.contains("f32, bf16, f16"),
         "{err}"
     );
+}
+
+fn compare(
+    output: &std::path::Path,
+    reference: &std::path::Path,
+    extra: &[&str],
+) -> std::process::Output {
+    geoff3d()
+        .args(["weights", "compare"])
+        .arg(output)
+        .arg(reference)
+        .args(extra)
+        .output()
+        .unwrap()
+}
+
+/// The check the GPU script makes: the final outputs of a run against the reference's.
+#[test]
+fn compare_passes_the_port_and_fails_other_weights() {
+    let dir = fixtures().join("pi3x_tiny");
+    let reference = dir.join("outputs.safetensors");
+    let keys = [
+        "--keys",
+        "points,local_points,camera_poses,conf,rays,metric",
+    ];
+    let tmp = tempfile::tempdir().unwrap();
+    let port = tmp.path().join("port.safetensors");
+    ok(&run_fixture(&dir, &port, &[]));
+    let out = compare(&port, &reference, &keys);
+    ok(&out);
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(text.contains("6 tensors within 1.0e-4; worst"), "{text}");
+
+    // Synthetic weights of the same config: the same names and shapes, other numbers.
+    let synthetic = tmp.path().join("synthetic.safetensors");
+    let init = geoff3d()
+        .args(["weights", "init", "--config"])
+        .arg(dir.join("config.json"))
+        .arg("--out")
+        .arg(&synthetic)
+        .output()
+        .unwrap();
+    ok(&init);
+    assert!(
+        String::from_utf8_lossy(&init.stdout)
+            .contains("465 tensors, 988711 parameters and buffers"),
+        "{}",
+        String::from_utf8_lossy(&init.stdout)
+    );
+    let other = tmp.path().join("other.safetensors");
+    ok(&run_with_weights(&dir, &synthetic, &other, &[]));
+    let out = compare(&other, &reference, &keys);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("exceed the tolerance") && err.contains("points"),
+        "{err}"
+    );
+
+    // A name the output lacks is an error that names it.
+    let out = compare(&port, &reference, &["--keys", "points,no_such_tensor"]);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("no_such_tensor"));
 }

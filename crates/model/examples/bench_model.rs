@@ -17,6 +17,11 @@
 //! * `attn_global_30x518x392`: one global decoder attention of that chunk (16 heads of 64,
 //!   30·(37·28 + 5) = 31,230 keys) on a sample of 2,048 query rows, extrapolated to all rows.
 //!
+//! Options: `--device cpu|cuda` (a build with the `cuda` feature), `--dtype f32|bf16|f16`
+//! [default: the device's, as `reconstruct`], `--runs N` timed runs after the warm-up
+//! [default: 5 for the tiny cases, 3 otherwise]. `geoff3d_n<N>_priors` adds GeoFF3D's world
+//! translation and rotation priors to Pi3X's.
+//!
 //! `gemm_<M>x<K>x<N>` times one linear layer (M tokens, K → N features, weights stored
 //! (N, K) as in the checkpoints) as the networks run it, for the machine comparison with
 //! `scripts/gemm_peer.py` (the same products in numpy's BLAS).
@@ -24,8 +29,8 @@
 use candle_core::{Device, Tensor};
 use geoff3d_model::attention::attention;
 use geoff3d_model::params::{Params, SyntheticParams};
-use geoff3d_model::runner::{load_network, read_inputs};
-use geoff3d_model::{Inputs, ModelConfig, Network, Trace};
+use geoff3d_model::runner::{load_network_in, read_inputs};
+use geoff3d_model::{Inputs, ModelConfig, Network, Precision, Trace};
 use std::path::PathBuf;
 use std::time::Instant;
 
@@ -48,9 +53,17 @@ fn uniform(len: usize) -> Vec<f32> {
 }
 
 /// Deterministic pseudo-random images in [0, 1].
-fn images(n: usize, (hh, ww): (usize, usize)) -> Tensor {
-    Tensor::from_vec(uniform(n * 3 * hh * ww), (1, n, 3, hh, ww), &Device::Cpu)
-        .expect("image tensor")
+fn images(n: usize, (hh, ww): (usize, usize), dev: &Device) -> Tensor {
+    Tensor::from_vec(uniform(n * 3 * hh * ww), (1, n, 3, hh, ww), dev).expect("image tensor")
+}
+
+/// The value after `flag` on the command line.
+fn option(args: &[String], flag: &str) -> Option<String> {
+    args.iter().position(|a| a == flag).map(|i| {
+        args.get(i + 1)
+            .cloned()
+            .unwrap_or_else(|| panic!("{flag} VALUE"))
+    })
 }
 
 /// Median seconds of `runs` calls after one warm-up.
@@ -134,8 +147,15 @@ fn linear_case(m: usize, k: usize, n: usize) {
 }
 
 /// The priors of the reference priors row: f = 0.9·W at the centre, 5° rotations, 0.5-unit
-/// steps along x, depths in [2, 3], all masks on.
-fn with_priors(mut inp: Inputs, n: usize, (hh, ww): (usize, usize)) -> Inputs {
+/// steps along x, depths in [2, 3], all masks on; with `world`, GeoFF3D's world translation and
+/// rotation priors of the same cameras too.
+fn with_priors(
+    mut inp: Inputs,
+    n: usize,
+    (hh, ww): (usize, usize),
+    world: bool,
+    dev: &Device,
+) -> Inputs {
     let f = 0.9 * ww as f32;
     let (cx, cy) = (ww as f32 / 2.0, hh as f32 / 2.0);
     let k: Vec<f32> = (0..n)
@@ -166,9 +186,22 @@ fn with_priors(mut inp: Inputs, n: usize, (hh, ww): (usize, usize)) -> Inputs {
     let depths: Vec<f32> = (0..n * hh * ww)
         .map(|i| 2.0 + (i as f32 * 0.377_19).fract())
         .collect();
-    inp.intrinsics = Some(Tensor::from_vec(k, (1, n, 3, 3), &Device::Cpu).expect("K"));
-    inp.poses_c2w = Some(Tensor::from_vec(poses, (1, n, 4, 4), &Device::Cpu).expect("poses"));
-    inp.depths = Some(Tensor::from_vec(depths, (1, n, hh, ww), &Device::Cpu).expect("depths"));
+    if world {
+        let centres: Vec<f32> = (0..n)
+            .flat_map(|i| [poses[16 * i + 3], poses[16 * i + 7], poses[16 * i + 11]])
+            .collect();
+        let rotations: Vec<f32> = (0..n)
+            .flat_map(|i| (0..3).flat_map(move |r| (0..3).map(move |c| (i, r, c))))
+            .map(|(i, r, c)| poses[16 * i + 4 * r + c])
+            .collect();
+        inp.world_translations = Some(Tensor::from_vec(centres, (1, n, 3), dev).expect("t"));
+        inp.world_rotations = Some(Tensor::from_vec(rotations, (1, n, 3, 3), dev).expect("R"));
+        inp.mask_world_translation = Some(vec![true; n]);
+        inp.mask_world_rotation = Some(vec![true; n]);
+    }
+    inp.intrinsics = Some(Tensor::from_vec(k, (1, n, 3, 3), dev).expect("K"));
+    inp.poses_c2w = Some(Tensor::from_vec(poses, (1, n, 4, 4), dev).expect("poses"));
+    inp.depths = Some(Tensor::from_vec(depths, (1, n, hh, ww), dev).expect("depths"));
     inp.mask_depth = Some(vec![true; n]);
     inp.mask_ray = Some(vec![true; n]);
     inp.mask_pose = Some(vec![true; n]);
@@ -178,10 +211,15 @@ fn with_priors(mut inp: Inputs, n: usize, (hh, ww): (usize, usize)) -> Inputs {
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let case = args.first().cloned().unwrap_or_else(|| "pi3_tiny".into());
-    let weights = args
-        .iter()
-        .position(|a| a == "--weights")
-        .map(|i| PathBuf::from(args.get(i + 1).expect("--weights FILE")));
+    let weights = option(&args, "--weights").map(PathBuf::from);
+    let dev = geoff3d_model::device::device_from_name(
+        &option(&args, "--device").unwrap_or_else(|| "cpu".into()),
+    )
+    .expect("device");
+    let precision: Precision = option(&args, "--dtype")
+        .map(|d| d.parse().expect("dtype"))
+        .unwrap_or_else(|| Precision::default_for(&dev));
+    let runs_flag: Option<usize> = option(&args, "--runs").map(|r| r.parse().expect("runs"));
     if case == "attn_global_30x518x392" {
         global_attention_case();
         return;
@@ -204,12 +242,12 @@ fn main() {
         .join(&case);
         let cfg = ModelConfig::from_preset_or_file(dir.join("config.json").to_str().expect("path"))
             .expect("config");
-        let (net, _) =
-            load_network(&cfg, &dir.join("weights.safetensors"), &Device::Cpu).expect("weights");
+        let (net, _) = load_network_in(&cfg, &dir.join("weights.safetensors"), &dev, precision)
+            .expect("weights");
         (
             net,
-            read_inputs(&dir.join("inputs.safetensors"), &Device::Cpu).expect("inputs"),
-            5,
+            read_inputs(&dir.join("inputs.safetensors"), &dev).expect("inputs"),
+            runs_flag.unwrap_or(5),
         )
     } else {
         let (variant, rest) = case.split_once("_n").expect("case like pi3_n2");
@@ -229,36 +267,42 @@ fn main() {
         let cfg = ModelConfig::preset(variant).expect("preset");
         let net = match &weights {
             // A real checkpoint file, as users run the released weights.
-            Some(file) => load_network(&cfg, file, &Device::Cpu).expect("weights").0,
+            Some(file) => {
+                load_network_in(&cfg, file, &dev, precision)
+                    .expect("weights")
+                    .0
+            }
             None => {
                 let mut src = SyntheticParams {
-                    device: Device::Cpu,
+                    device: dev.clone(),
                 };
-                Network::load(&cfg, &mut Params::new(&mut src), &Device::Cpu).expect("build")
+                Network::load(&cfg, &mut Params::with_precision(&mut src, precision), &dev)
+                    .expect("build")
             }
         };
-        let mut inputs = Inputs::images_only(images(n, size));
+        let mut inputs = Inputs::images_only(images(n, size, &dev));
         if priors {
-            inputs = with_priors(inputs, n, size);
+            inputs = with_priors(inputs, n, size, variant == "geoff3d", &dev);
         }
-        (net, inputs, 3)
+        (net, inputs, runs_flag.unwrap_or(3))
     };
     let construct = t0.elapsed().as_secs_f64();
-    let t = Instant::now();
-    net.forward(&inputs, &mut Trace::off()).expect("forward");
-    let warm = t.elapsed().as_secs_f64();
-    let mut times = Vec::new();
-    for _ in 0..runs {
+    // A GPU runs kernels asynchronously: each timing ends when the device is done.
+    let forward = || {
         let t = Instant::now();
         net.forward(&inputs, &mut Trace::off()).expect("forward");
-        times.push(t.elapsed().as_secs_f64());
-    }
+        dev.synchronize().expect("synchronize");
+        t.elapsed().as_secs_f64()
+    };
+    let warm = forward();
+    let times: Vec<f64> = (0..runs.max(1)).map(|_| forward()).collect();
     let mut sorted = times.clone();
     sorted.sort_by(|a, b| a.total_cmp(b));
     let median = sorted[sorted.len() / 2];
     let runs: Vec<String> = times.iter().map(|t| format!("{t:.4}")).collect();
     println!(
-        "| {case} | construct {construct:.3} s | warm-up {warm:.4} s | median {median:.4} s ({}) | peak RSS {:.2} GiB |",
+        "| {case} | {} {precision} | construct {construct:.3} s | warm-up {warm:.4} s | median {median:.4} s ({}) | peak RSS {:.2} GiB |",
+        if dev.is_cuda() { "cuda" } else { "cpu" },
         runs.join(", "),
         peak_rss_gib()
     );

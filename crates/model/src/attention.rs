@@ -7,8 +7,13 @@ use crate::error::Result;
 use crate::fused_attention::FusedAttention;
 use candle_core::{DType, Device, Tensor, D};
 
-/// Upper bound on the floats of one chunk of attention scores (32 MiB in f32).
+/// Upper bound on the floats of one chunk of attention scores (32 MiB in f32) where memory is
+/// the host's.
 const SCORE_BUDGET: usize = 8 << 20;
+
+/// The same bound on a GPU (1 GiB in f32): a GPU has the memory, and with the host's budget a
+/// 30-view chunk's global attention would be thousands of kernel launches of 16 query rows.
+const GPU_SCORE_BUDGET: usize = 1 << 28;
 
 /// softmax(q·kᵀ·scale)·v for q (B, H, Lq, D), k and v (B, H, Lk, D); returns (B, H, Lq, D).
 pub fn attention(q: &Tensor, k: &Tensor, v: &Tensor, scale: f64) -> Result<Tensor> {
@@ -36,13 +41,18 @@ fn fused_cpu(q: &Tensor, k: &Tensor, v: &Tensor, scale: f64) -> Result<Tensor> {
     Ok(out.to_dtype(dtype)?)
 }
 
-/// Matmul + softmax over query chunks whose scores stay within `SCORE_BUDGET`.
+/// Matmul + softmax over query chunks whose scores stay within the device's budget.
 pub fn chunked(q: &Tensor, k: &Tensor, v: &Tensor, scale: f64) -> Result<Tensor> {
     let (b, h, lq, _) = q.dims4()?;
     let lk = k.dim(2)?;
     let kt = k.t()?.contiguous()?;
     let v = v.contiguous()?;
-    let rows = (SCORE_BUDGET / (b * h * lk).max(1)).max(1);
+    let budget = if q.device().is_cpu() {
+        SCORE_BUDGET
+    } else {
+        GPU_SCORE_BUDGET
+    };
+    let rows = (budget / (b * h * lk).max(1)).max(1);
     let one = |q: &Tensor| -> Result<Tensor> {
         let scores = (q.contiguous()?.matmul(&kt)? * scale)?;
         let probs = candle_nn::ops::softmax_last_dim(&scores)?;

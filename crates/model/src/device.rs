@@ -20,7 +20,11 @@ fn cuda(name: &str) -> Result<Device> {
             .map_err(|_| ModelError::Device(name.to_string()))?,
         None => 0,
     };
-    Device::new_cuda(ordinal).map_err(|_| ModelError::Device(name.to_string()))
+    // No GPU, a driver older than the build's CUDA, or a missing library: say which.
+    Device::new_cuda(ordinal).map_err(|e| ModelError::DeviceFailed {
+        name: name.to_string(),
+        reason: e.to_string(),
+    })
 }
 
 #[cfg(not(feature = "cuda"))]

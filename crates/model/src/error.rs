@@ -30,6 +30,8 @@ pub enum ModelError {
     },
     #[error("device '{0}' is not available in this build (rebuild with the 'cuda' feature) or on this machine")]
     Device(String),
+    #[error("device '{name}' could not be opened: {reason}")]
+    DeviceFailed { name: String, reason: String },
 }
 
 fn summarise(missing: &[String], mismatched: &[String]) -> String {

@@ -8,6 +8,7 @@
 
 pub mod attention;
 pub mod blocks;
+pub mod compare;
 pub mod config;
 pub mod device;
 pub mod error;
@@ -27,6 +28,7 @@ pub mod preprocess;
 pub mod priors;
 pub mod rope;
 pub mod runner;
+pub mod synthetic_checkpoint;
 pub mod trace;
 pub mod vit;
 

@@ -18,6 +18,7 @@ mod common;
 use common::*;
 
 use candle_core::{DType, Device, Tensor};
+use geoff3d_model::compare::diff;
 use geoff3d_model::runner::{inputs_from_named, load_network_in, run_traced};
 use geoff3d_model::{ModelConfig, Precision};
 use std::collections::HashMap;
@@ -58,9 +59,8 @@ fn relative_errors(model: &str, precision: Precision) -> Vec<(String, f32, f32)>
         .filter_map(|&name| {
             let want = reference.get(name)?.to_dtype(DType::F32).unwrap();
             let have = &low[name];
-            let scale = max_abs(&want).max(1e-12);
-            let vs_ref = max_abs(&(have - &want).unwrap()) / scale;
-            let vs_f32 = max_abs(&(have - &exact[name]).unwrap()) / scale;
+            let vs_ref = diff(name, have, &want).unwrap().relative();
+            let vs_f32 = diff(name, have, &exact[name]).unwrap().relative();
             Some((name.to_string(), vs_ref, vs_f32))
         })
         .collect()

@@ -15,6 +15,12 @@ pub enum WeightsCommand {
     /// poses_c2w, world_translations, world_rotations, mask_*); writes every output and
     /// intermediate under the fixture names.
     Run(RunArgs),
+    /// Write deterministic synthetic weights for a config as a .safetensors checkpoint, for
+    /// timing runs and GPU checks: the right names and sizes, not a trained network.
+    Init(InitArgs),
+    /// Compare a tensor file (e.g. the output of `weights run`) with a reference: max|Δ| /
+    /// max|ref| per tensor; fails when any exceeds --tolerance.
+    Compare(CompareArgs),
 }
 
 #[derive(Args)]
@@ -50,10 +56,36 @@ pub struct RunArgs {
     pub dtype: Option<geoff3d_model::Precision>,
 }
 
+#[derive(Args)]
+pub struct InitArgs {
+    /// A preset (pi3, pi3x, geoff3d) or a config.json.
+    #[arg(long)]
+    pub config: String,
+    /// The .safetensors file to write (f32).
+    #[arg(long)]
+    pub out: PathBuf,
+}
+
+#[derive(Args)]
+pub struct CompareArgs {
+    /// The tensors to check (.safetensors).
+    pub output: PathBuf,
+    /// The reference tensors (.safetensors), e.g. a parity fixture's outputs.safetensors.
+    pub reference: PathBuf,
+    /// Only these tensors (comma-separated names) [default: every tensor of the reference].
+    #[arg(long, value_delimiter = ',')]
+    pub keys: Option<Vec<String>>,
+    /// Largest allowed max|Δ| / max|ref| of any tensor.
+    #[arg(long, default_value_t = 1e-4)]
+    pub tolerance: f32,
+}
+
 pub fn run(cmd: WeightsCommand) -> anyhow::Result<()> {
     match cmd {
         WeightsCommand::Inspect(args) => run_inspect(args),
         WeightsCommand::Run(args) => run_forward(args),
+        WeightsCommand::Init(args) => run_init(args),
+        WeightsCommand::Compare(args) => run_compare(args),
     }
 }
 
@@ -113,4 +145,66 @@ fn run_forward(args: RunArgs) -> anyhow::Result<()> {
         args.out.display()
     );
     Ok(())
+}
+
+fn run_init(args: InitArgs) -> anyhow::Result<()> {
+    let cfg = ModelConfig::from_preset_or_file(&args.config)?;
+    let s = geoff3d_model::synthetic_checkpoint::write_synthetic_checkpoint(&cfg, &args.out)?;
+    println!(
+        "{}: {} tensors, {} parameters and buffers, {:.1} MB of synthetic f32 weights (not trained)",
+        args.out.display(),
+        s.tensors,
+        s.parameters,
+        s.bytes as f64 / 1e6
+    );
+    Ok(())
+}
+
+fn run_compare(args: CompareArgs) -> anyhow::Result<()> {
+    let diffs =
+        geoff3d_model::compare::compare_files(&args.output, &args.reference, args.keys.as_deref())?;
+    let width = diffs.iter().map(|d| d.name.len()).max().unwrap_or(4).max(6);
+    println!(
+        "{:<width$}  {:>11}  {:>11}  {:>11}",
+        "tensor", "max|Δ|", "max|ref|", "relative"
+    );
+    for d in &diffs {
+        println!(
+            "{:<width$}  {:>11.3e}  {:>11.3e}  {:>11.3e}",
+            d.name,
+            d.max_abs_diff,
+            d.max_abs_ref,
+            d.relative()
+        );
+    }
+    let worst = diffs
+        .iter()
+        .max_by(|a, b| a.relative().total_cmp(&b.relative()));
+    let over: Vec<&str> = diffs
+        .iter()
+        .filter(|d| d.relative().is_nan() || d.relative() > args.tolerance)
+        .map(|d| d.name.as_str())
+        .collect();
+    match worst {
+        None => anyhow::bail!("no tensors compared"),
+        Some(w) if over.is_empty() => {
+            println!(
+                "{} tensors within {:.1e}; worst {} at {:.3e}",
+                diffs.len(),
+                args.tolerance,
+                w.name,
+                w.relative()
+            );
+            Ok(())
+        }
+        Some(w) => anyhow::bail!(
+            "{} of {} tensors exceed the tolerance {:.1e} (worst {} at {:.3e}): {}",
+            over.len(),
+            diffs.len(),
+            args.tolerance,
+            w.name,
+            w.relative(),
+            over.join(", ")
+        ),
+    }
 }
