@@ -5,8 +5,7 @@
 //! in loops the compiler turns into SIMD.
 
 use crate::fused_attention::exp2_scalar;
-use candle_core::backend::BackendStorage;
-use candle_core::{CpuStorage, CustomOp1, Layout, Shape, Tensor};
+use candle_core::Tensor;
 use rayon::prelude::*;
 
 /// Elements per parallel task.
@@ -82,30 +81,10 @@ fn gelu_in_place(xs: &mut [f32]) {
     xs.par_chunks_mut(TASK).for_each(gelu_slice);
 }
 
-struct GeluErf;
-
-impl CustomOp1 for GeluErf {
-    fn name(&self) -> &'static str {
-        "gelu-erf"
-    }
-
-    fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> candle_core::Result<(CpuStorage, Shape)> {
-        let CpuStorage::F32(v) = s else {
-            candle_core::bail!("gelu-erf: f32 only, got {:?}", s.dtype());
-        };
-        let Some((a, b)) = l.contiguous_offsets() else {
-            candle_core::bail!("gelu-erf: contiguous input only");
-        };
-        let mut out = v[a..b].to_vec();
-        gelu_in_place(&mut out);
-        Ok((CpuStorage::F32(out), l.shape().clone()))
-    }
-}
-
 /// GELU (erf form) of `x`: the vectorised kernel for f32 on the CPU, candle's elsewhere.
 pub fn gelu_erf(x: &Tensor) -> candle_core::Result<Tensor> {
     if x.device().is_cpu() && x.dtype() == candle_core::DType::F32 {
-        x.contiguous()?.apply_op1_no_bwd(&GeluErf)
+        crate::cpu_map::map_f32(x, "gelu-erf", gelu_in_place)
     } else {
         x.gelu_erf()
     }

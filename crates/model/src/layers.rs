@@ -3,7 +3,7 @@
 
 use crate::error::Result;
 use crate::params::Params;
-use crate::precision::Precision;
+use crate::precision::{Precision, WeightSide};
 use candle_core::{Module, Tensor};
 
 pub use candle_nn::{Conv2d, GroupNorm, LayerNorm};
@@ -46,7 +46,8 @@ impl Module for Linear {
                 let dims = x.dims();
                 let k = *dims.last().unwrap_or(&1);
                 let rows = x.elem_count() / k.max(1);
-                let y = precision.matmul(&x.reshape((rows, k))?, &weight.t()?)?;
+                let y =
+                    precision.matmul(&x.reshape((rows, k))?, &weight.t()?, WeightSide::Right)?;
                 let mut out_dims = dims.to_vec();
                 if let Some(last) = out_dims.last_mut() {
                     *last = weight.dim(0)?;
@@ -223,7 +224,7 @@ impl Conv3x3 {
         let cols = Tensor::cat(&taps, 2)?.reshape((b, c * 9, len * w))?;
         let y = self
             .precision
-            .matmul(&self.weight.broadcast_left(b)?, &cols)?;
+            .matmul(&self.weight.broadcast_left(b)?, &cols, WeightSide::Left)?;
         Ok(y.broadcast_add(&self.bias)?
             .reshape((b, self.cout, len, w))?)
     }
@@ -262,9 +263,11 @@ impl ConvTranspose2x2 {
     /// (B, C_in, h, w) → (B, C_out, 2h, 2w).
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
         let (b, c, h, w) = x.dims4()?;
-        let y = self
-            .precision
-            .matmul(&self.weight.broadcast_left(b)?, &x.reshape((b, c, h * w))?)?; // (B, C_out·4, h·w)
+        let y = self.precision.matmul(
+            &self.weight.broadcast_left(b)?,
+            &x.reshape((b, c, h * w))?,
+            WeightSide::Left,
+        )?; // (B, C_out·4, h·w)
         let y = y
             .reshape((b, self.cout, 2, 2, h, w))?
             .permute((0, 1, 4, 2, 5, 3))?

@@ -7,9 +7,11 @@
 //! the released models.
 
 pub mod attention;
+pub mod bf16_round;
 pub mod blocks;
 pub mod compare;
 pub mod config;
+pub mod cpu_map;
 pub mod device;
 pub mod error;
 pub mod fused_attention;

@@ -4,9 +4,9 @@
 //! as products) change format: their weights are stored in it and their inputs and outputs are
 //! rounded to it, with f32 accumulation; normalisations, softmax, RoPE and the heads'
 //! post-processing stay in f32. On CUDA the products run natively in the format. candle's CPU
-//! matrix product has no bf16 kernel, so on the CPU the operands are rounded to the format and
-//! multiplied in f32: the same numbers a bf16 GEMM with f32 accumulation gives, half the weight
-//! memory, but no speed-up.
+//! matrix product has no bf16 kernel, so on the CPU the weights keep the format's values in
+//! f32 and the activations are rounded to the format before an f32 product: the same numbers a
+//! bf16 GEMM with f32 accumulation gives, at f32's memory and about f32's speed.
 
 use crate::error::{ModelError, Result};
 use candle_core::{DType, Device, Tensor};
@@ -50,26 +50,58 @@ impl Precision {
         }
     }
 
-    /// A weight as stored for this format.
+    /// A weight as stored for this format: on CUDA in the format itself; on the CPU as f32
+    /// holding the format's values. candle's CPU product is f32 only, and widening stored bf16
+    /// weights at every call made a bf16 forward twice as slow as f32.
     pub fn store(self, w: Tensor) -> candle_core::Result<Tensor> {
-        w.to_dtype(self.dtype())
+        if self == Self::F32 {
+            return Ok(w);
+        }
+        if w.device().is_cpu() {
+            self.round_on_cpu(&w)
+        } else {
+            w.to_dtype(self.dtype())
+        }
     }
 
-    /// `a · b` where one operand is a stored weight (in this format) and the other an f32
-    /// activation; the result is f32, rounded to the format as the product's output is.
-    pub fn matmul(self, a: &Tensor, b: &Tensor) -> candle_core::Result<Tensor> {
+    /// f32 values rounded to this format, kept in f32.
+    fn round_on_cpu(self, t: &Tensor) -> candle_core::Result<Tensor> {
+        match self {
+            Self::F32 => Ok(t.clone()),
+            Self::Bf16 => crate::bf16_round::round_to_bf16(t),
+            Self::F16 => t.to_dtype(DType::F16)?.to_dtype(DType::F32),
+        }
+    }
+
+    /// `a · b` where the operand on side `weight` is a stored weight (see [`Self::store`]) and
+    /// the other an f32 activation; the result is f32, rounded to the format as the product's
+    /// output is.
+    pub fn matmul(self, a: &Tensor, b: &Tensor, weight: WeightSide) -> candle_core::Result<Tensor> {
         if self == Self::F32 {
             return a.matmul(b);
         }
-        let dt = self.dtype();
         if a.device().is_cpu() {
-            let round = |t: &Tensor| t.to_dtype(dt)?.to_dtype(DType::F32);
-            return round(&round(a)?.matmul(&round(b)?)?);
+            // The stored weight already holds the format's values; only the activation and
+            // the result are rounded.
+            let round = |t: &Tensor| self.round_on_cpu(t);
+            let product = match weight {
+                WeightSide::Left => a.matmul(&round(b)?)?,
+                WeightSide::Right => round(a)?.matmul(b)?,
+            };
+            return round(&product);
         }
+        let dt = self.dtype();
         a.to_dtype(dt)?
             .matmul(&b.to_dtype(dt)?)?
             .to_dtype(DType::F32)
     }
+}
+
+/// Which operand of [`Precision::matmul`] is the stored weight.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum WeightSide {
+    Left,
+    Right,
 }
 
 impl fmt::Display for Precision {
@@ -120,7 +152,9 @@ mod tests {
         let a = Tensor::new(&[[x, 0.0]], &dev).unwrap();
         let w = Tensor::new(&[[1.0f32], [1.0]], &dev).unwrap();
         let product = |p: Precision| {
-            let y = p.matmul(&a, &p.store(w.clone()).unwrap()).unwrap();
+            let y = p
+                .matmul(&a, &p.store(w.clone()).unwrap(), WeightSide::Right)
+                .unwrap();
             assert_eq!(y.dtype(), DType::F32);
             y.to_vec2::<f32>().unwrap()[0][0]
         };
