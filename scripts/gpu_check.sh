@@ -19,7 +19,7 @@
 # Environment: GPU_CHECK_DEVICE (default cuda; `cpu` runs the same steps on the CPU build),
 # GPU_CHECK_STEPS (default parity,forward,reconstruct: a rerun can take fewer),
 # GEOFF3D_BIN and BENCH_MODEL_BIN (binaries to use instead of those packed in target/cuda-dist),
-# GPU_CHECK_WORK (scratch folder, default /tmp/geoff3d-gpu-check). The table and the logs are
+# GPU_CHECK_WORK (scratch folder, default target/gpu-check). The table and the logs are
 # also written to $OUT when it is set.
 set -uo pipefail
 cd "$(dirname "$0")/.."
@@ -30,7 +30,7 @@ device="${GPU_CHECK_DEVICE:-cuda}"
 steps=",${GPU_CHECK_STEPS:-parity,forward,reconstruct},"
 wanted() { [[ "$steps" == *",$1,"* ]]; }
 dist=target/cuda-dist
-work="${GPU_CHECK_WORK:-/tmp/geoff3d-gpu-check}"
+work="${GPU_CHECK_WORK:-target/gpu-check}"
 logs="$work/logs"
 rm -rf "$work"
 mkdir -p "$work/bin" "$logs"

@@ -29,7 +29,7 @@ fn op<T>(context: &str, r: candle_core::Result<T>) -> Result<T> {
 }
 
 /// max |t| over all elements; a NaN counts as infinite, so it cannot hide behind the maximum.
-fn max_abs(t: &Tensor) -> candle_core::Result<f32> {
+pub fn max_abs(t: &Tensor) -> candle_core::Result<f32> {
     let values: Vec<f32> = t.flatten_all()?.to_vec1()?;
     Ok(values.iter().fold(0f32, |m, v| {
         if v.is_nan() {

@@ -6,7 +6,8 @@
 //! post-processing stay in f32. On CUDA the products run natively in the format. candle's CPU
 //! matrix product has no bf16 kernel, so on the CPU the weights keep the format's values in
 //! f32 and the activations are rounded to the format before an f32 product: the same numbers a
-//! bf16 GEMM with f32 accumulation gives, at f32's memory and about f32's speed.
+//! bf16 GEMM with f32 accumulation gives, at f32's memory and somewhat slower than f32 (the
+//! rounding passes; see docs/model.md).
 
 use crate::error::{ModelError, Result};
 use candle_core::{DType, Device, Tensor};
@@ -52,7 +53,7 @@ impl Precision {
 
     /// A weight as stored for this format: on CUDA in the format itself; on the CPU as f32
     /// holding the format's values. candle's CPU product is f32 only, and widening stored bf16
-    /// weights at every call made a bf16 forward twice as slow as f32.
+    /// weights at every call made a bf16 forward 1.6–2× as slow as f32.
     pub fn store(self, w: Tensor) -> candle_core::Result<Tensor> {
         if self == Self::F32 {
             return Ok(w);

@@ -19,14 +19,7 @@ pub fn fixture(case: &str) -> PathBuf {
     fixtures().join(case)
 }
 
-/// max |t| over all elements (f32 tensors).
+/// max |t| over all elements (f32 tensors), as `geoff3d weights compare` measures it.
 pub fn max_abs(t: &Tensor) -> f32 {
-    t.abs()
-        .unwrap()
-        .flatten_all()
-        .unwrap()
-        .max(0)
-        .unwrap()
-        .to_scalar::<f32>()
-        .unwrap()
+    geoff3d_model::compare::max_abs(t).unwrap()
 }
