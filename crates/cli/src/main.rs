@@ -39,6 +39,7 @@ enum Command {
 }
 
 fn main() {
+    geoff3d_model::allocator::keep_freed_memory();
     tracing_subscriber::fmt()
         .with_env_filter(
             tracing_subscriber::EnvFilter::try_from_env("GEOFF3D_LOG")

@@ -42,6 +42,9 @@ fn gelu_one(x: f32) -> f32 {
     0.5 * x * one_plus_erf
 }
 
+// Always inlined: the copies below are compiled with their target features only if the loop is
+// inlined into them (an out-of-line call would run the baseline SSE code, as `perf` showed).
+#[inline(always)]
 fn gelu_slice(xs: &mut [f32]) {
     xs.iter_mut().for_each(|x| *x = gelu_one(*x));
 }

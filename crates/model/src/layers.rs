@@ -2,62 +2,60 @@
 //! their PyTorch names.
 
 use crate::error::Result;
+use crate::linear_cpu::LinearOp;
 use crate::params::Params;
 use crate::precision::{Precision, WeightSide};
 use candle_core::{Module, Tensor};
 
 pub use candle_nn::{Conv2d, GroupNorm, LayerNorm};
 
-/// A linear layer `x·Wᵀ + b` whose product runs in the network's [`Precision`]. In f32 it is
-/// candle's own layer, the path the parity fixtures check.
-pub enum Linear {
-    Exact(candle_nn::Linear),
-    Rounded {
-        /// (out, in), stored in `precision`.
-        weight: Tensor,
-        bias: Option<Tensor>,
-        precision: Precision,
-    },
+/// A linear layer `x·Wᵀ + b` whose product runs in the network's [`Precision`]: on the CPU one
+/// fused product ([`crate::linear_cpu`]) between the format's roundings of its input and
+/// output (none in f32); elsewhere candle's product in the format.
+pub struct Linear {
+    /// (out, in), stored in `precision`.
+    weight: Tensor,
+    bias: Option<Tensor>,
+    precision: Precision,
 }
 
 impl Linear {
     pub fn new(weight: Tensor, bias: Option<Tensor>, precision: Precision) -> Result<Self> {
-        Ok(if precision == Precision::F32 {
-            Self::Exact(candle_nn::Linear::new(weight, bias))
-        } else {
-            Self::Rounded {
-                weight: precision.store(weight)?,
-                bias,
-                precision,
-            }
+        Ok(Self {
+            weight: precision.store(weight)?,
+            bias,
+            precision,
         })
     }
 }
 
 impl Module for Linear {
     fn forward(&self, x: &Tensor) -> candle_core::Result<Tensor> {
-        match self {
-            Self::Exact(l) => l.forward(x),
-            Self::Rounded {
-                weight,
-                bias,
-                precision,
-            } => {
-                let dims = x.dims();
-                let k = *dims.last().unwrap_or(&1);
-                let rows = x.elem_count() / k.max(1);
-                let y =
-                    precision.matmul(&x.reshape((rows, k))?, &weight.t()?, WeightSide::Right)?;
-                let mut out_dims = dims.to_vec();
-                if let Some(last) = out_dims.last_mut() {
-                    *last = weight.dim(0)?;
-                }
-                let y = y.reshape(out_dims)?;
-                match bias {
-                    Some(b) => y.broadcast_add(b),
-                    None => Ok(y),
-                }
-            }
+        let precision = self.precision;
+        // (Shape-only placeholder weights have zero strides; they take the general path.)
+        if x.device().is_cpu()
+            && x.dtype() == candle_core::DType::F32
+            && self.weight.is_contiguous()
+        {
+            let x = precision.round_on_cpu(&x.contiguous()?)?;
+            let y = match &self.bias {
+                Some(b) => x.apply_op3_no_bwd(&self.weight, b, &LinearOp::Bias)?,
+                None => x.apply_op2_no_bwd(&self.weight, &LinearOp::NoBias)?,
+            };
+            return precision.round_on_cpu(&y);
+        }
+        let dims = x.dims();
+        let k = *dims.last().unwrap_or(&1);
+        let rows = x.elem_count() / k.max(1);
+        let y = precision.matmul(&x.reshape((rows, k))?, &self.weight.t()?, WeightSide::Right)?;
+        let mut out_dims = dims.to_vec();
+        if let Some(last) = out_dims.last_mut() {
+            *last = self.weight.dim(0)?;
+        }
+        let y = y.reshape(out_dims)?;
+        match &self.bias {
+            Some(b) => y.broadcast_add(b),
+            None => Ok(y),
         }
     }
 }
@@ -152,13 +150,15 @@ impl LayerScale {
 /// convolved in bands of rows instead of one multi-GB column matrix.
 const COLUMN_BUDGET: usize = 16 << 20;
 
-/// A 3×3 convolution with bias and replicate padding (PyTorch `padding_mode='replicate'`),
-/// computed as one matrix product per block of rows: the nine shifted copies of the padded
+/// A 3×3 convolution with bias and replicate padding (PyTorch `padding_mode='replicate'`).
+/// On the CPU it is [`crate::conv3x3_cpu`]'s three shifted products; elsewhere it is computed as
+/// one matrix product per block of rows: the nine shifted copies of the padded
 /// input are stacked into (C·9, rows·W) columns in the (c, ky, kx) order of the PyTorch weight.
 /// candle's CPU conv2d gathers its im2col tiles element by element, which made the conv heads
 /// the slowest part of the small networks.
 pub struct Conv3x3 {
-    /// (C_out, C_in·9), stored in `precision`
+    /// (C_out, C_in·9) stored in `precision`: on the CPU in (ky, kx, c) order for
+    /// [`crate::conv3x3_cpu`], elsewhere in the (c, ky, kx) order of the PyTorch weight.
     weight: Tensor,
     precision: Precision,
     /// (C_out, 1)
@@ -172,8 +172,13 @@ impl Conv3x3 {
         let mut s = p.pp(name);
         let w = s.get("weight", &[cout, cin, 3, 3])?;
         let b = s.get("bias", &[cout])?;
+        let weight = if w.device().is_cpu() {
+            crate::conv3x3_cpu::weight_taps_first(&w)?
+        } else {
+            w.reshape((cout, cin * 9))?
+        };
         Ok(Self {
-            weight: s.precision().store(w.reshape((cout, cin * 9))?)?,
+            weight: s.precision().store(weight)?,
             precision: s.precision(),
             bias: b.reshape((cout, 1))?,
             cin,
@@ -189,6 +194,16 @@ impl Conv3x3 {
                 "conv3x3: {c} input channels, expected {}",
                 self.cin
             )))?;
+        }
+        // The weight's order follows its device (see `load`).
+        if self.weight.device().is_cpu() {
+            let x = self.precision.round_on_cpu(&x.contiguous()?)?;
+            let y = x.apply_op3_no_bwd(
+                &self.weight,
+                &self.bias,
+                &crate::conv3x3_cpu::Conv3x3Replicate,
+            )?;
+            return Ok(self.precision.round_on_cpu(&y)?);
         }
         let padded = x.pad_with_same(2, 1, 1)?.pad_with_same(3, 1, 1)?;
         let per_row = 9 * c * w;

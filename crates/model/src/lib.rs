@@ -6,11 +6,13 @@
 //! Sizes come from a [`config::ModelConfig`]: the parity fixtures' `config.json` or the presets of
 //! the released models.
 
+pub mod allocator;
 pub mod attention;
 pub mod bf16_round;
 pub mod blocks;
 pub mod compare;
 pub mod config;
+pub mod conv3x3_cpu;
 pub mod cpu_map;
 pub mod device;
 pub mod error;
@@ -19,6 +21,7 @@ pub mod gelu;
 pub mod heads;
 pub mod inspect;
 pub mod layers;
+pub mod linear_cpu;
 pub mod mapped_safetensors;
 pub mod network;
 pub mod params;

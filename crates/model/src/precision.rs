@@ -65,8 +65,9 @@ impl Precision {
         }
     }
 
-    /// f32 values rounded to this format, kept in f32.
-    fn round_on_cpu(self, t: &Tensor) -> candle_core::Result<Tensor> {
+    /// f32 values rounded to this format, kept in f32 (the CPU's stand-in for the format; an
+    /// activation entering or a result leaving a product of this format).
+    pub(crate) fn round_on_cpu(self, t: &Tensor) -> candle_core::Result<Tensor> {
         match self {
             Self::F32 => Ok(t.clone()),
             Self::Bf16 => crate::bf16_round::round_to_bf16(t),

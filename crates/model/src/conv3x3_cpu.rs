@@ -1,0 +1,245 @@
+//! The CPU kernel of [`crate::layers::Conv3x3`]: a 3×3 convolution with replicate padding as
+//! three accumulating matrix products over shifted views of the padded input, with no im2col.
+//!
+//! One view's input is padded and turned channels-last, (H + 2, W + 2, C), in a reused buffer,
+//! and its output is computed on the padded width: H rows of W + 2 columns, the last two of
+//! each row discarded at the end. On that grid the kernel row ky reads, for output column j, the
+//! 3·C consecutive floats at `(j + ky·(W + 2))·C`: the three taps of the row and all channels,
+//! so each kernel row is one `gemm` with K = 3·C of the weight, ordered (ky, kx, c), with a
+//! strided view of the buffer. The output starts as the bias and accumulates the three
+//! products. The column matrix the first version built (nine copies of the input, assembled
+//! by candle's `cat` and strided copies) cost as much time as the products in Pi3X's conv
+//! heads, and nine products with K = C over a channels-first buffer ran 1.05–1.7× slower than
+//! these three (`perf`; a standalone timing of the four head shapes). Each output element comes
+//! from the same products in the same order whatever the thread count (`gemm` splits rows and
+//! columns, never the sum).
+
+use candle_core::backend::BackendStorage;
+use candle_core::{CpuStorage, CustomOp3, Layout, Shape};
+use rayon::prelude::*;
+
+/// `conv3x3(x, weight) + bias` with replicate padding of one, as a candle op on the CPU:
+/// x (B, C, H, W), weight (C_out, 9·C) in (ky, kx, c) order (see [`weight_taps_first`]), bias
+/// (C_out, 1) or (C_out); all f32 and contiguous. Output (B, C_out, H, W).
+pub struct Conv3x3Replicate;
+
+/// A PyTorch conv weight (C_out, C, 3, 3) as the (C_out, 9·C) matrix of this kernel.
+pub fn weight_taps_first(w: &candle_core::Tensor) -> candle_core::Result<candle_core::Tensor> {
+    let (cout, c, _, _) = w.dims4()?;
+    w.permute((0, 2, 3, 1))?
+        .contiguous()?
+        .reshape((cout, 9 * c))
+}
+
+fn contiguous_f32<'a>(s: &'a CpuStorage, l: &Layout, what: &str) -> candle_core::Result<&'a [f32]> {
+    let CpuStorage::F32(v) = s else {
+        candle_core::bail!("conv3x3: {what} must be f32, got {:?}", s.dtype());
+    };
+    let Some((a, b)) = l.contiguous_offsets() else {
+        candle_core::bail!("conv3x3: {what} must be contiguous");
+    };
+    Ok(&v[a..b])
+}
+
+impl CustomOp3 for Conv3x3Replicate {
+    fn name(&self) -> &'static str {
+        "conv3x3-replicate"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+        s3: &CpuStorage,
+        l3: &Layout,
+    ) -> candle_core::Result<(CpuStorage, Shape)> {
+        let &[b, c, h, w] = l1.shape().dims() else {
+            candle_core::bail!("conv3x3: input must be (B, C, H, W), got {:?}", l1.shape());
+        };
+        let &[cout, taps] = l2.shape().dims() else {
+            candle_core::bail!("conv3x3: weight must be (C_out, C·9), got {:?}", l2.shape());
+        };
+        if taps != c * 9 || l3.shape().elem_count() != cout {
+            candle_core::bail!(
+                "conv3x3: input {:?}, weight {:?} and bias {:?} do not match",
+                l1.shape(),
+                l2.shape(),
+                l3.shape()
+            );
+        }
+        if h == 0 || w == 0 || c == 0 {
+            candle_core::bail!("conv3x3: empty input {:?}", l1.shape());
+        }
+        let x = contiguous_f32(s1, l1, "input")?;
+        let weight = contiguous_f32(s2, l2, "weight")?;
+        let bias = contiguous_f32(s3, l3, "bias")?;
+        let out = convolve(x, weight, bias, [b, c, h, w], cout);
+        Ok((CpuStorage::F32(out), Shape::from((b, cout, h, w))))
+    }
+}
+
+fn convolve(x: &[f32], weight: &[f32], bias: &[f32], dims: [usize; 4], cout: usize) -> Vec<f32> {
+    let [b, c, h, w] = dims;
+    let pw = w + 2;
+    let cols = h * pw;
+    // Two pixels to spare: the last kernel row of the last output row reads two past the
+    // padded grid (into the discarded columns only).
+    let mut padded = vec![0f32; ((h + 2) * pw + 2) * c];
+    let mut grid = vec![0f32; cout * cols];
+    let mut out = vec![0f32; b * cout * h * w];
+    let threads = candle_core::utils::get_num_threads();
+    let parallelism = if threads > 1 {
+        gemm::Parallelism::Rayon(threads)
+    } else {
+        gemm::Parallelism::None
+    };
+    for (view, out_view) in x
+        .chunks_exact(c * h * w)
+        .zip(out.chunks_exact_mut(cout * h * w))
+    {
+        pad_replicate_channels_last(view, &mut padded[..(h + 2) * pw * c], c, h, w);
+        for (row, &bv) in grid.chunks_exact_mut(cols).zip(bias) {
+            row.fill(bv);
+        }
+        for ky in 0..3 {
+            // SAFETY: dst is cout × cols; lhs element (o, r) is weight[o·9c + ky·3c + r] with
+            // r < 3c, inside (cout, 9c); rhs element (r, j) is padded[(j + ky·pw)·c + r] with
+            // j < h·pw, at most (h·pw + 2·pw + 2)·c − 1, inside the buffer of
+            // ((h + 2)·pw + 2)·c.
+            unsafe {
+                gemm::gemm(
+                    cout,
+                    cols,
+                    3 * c,
+                    grid.as_mut_ptr(),
+                    1,
+                    cols as isize,
+                    true,
+                    weight.as_ptr().add(ky * 3 * c),
+                    1,
+                    (9 * c) as isize,
+                    padded.as_ptr().add(ky * pw * c),
+                    c as isize,
+                    1,
+                    1.0,
+                    1.0,
+                    false,
+                    false,
+                    false,
+                    parallelism,
+                );
+            }
+        }
+        for (o_plane, g_rows) in out_view
+            .chunks_exact_mut(h * w)
+            .zip(grid.chunks_exact(cols))
+        {
+            for (o_row, g_row) in o_plane.chunks_exact_mut(w).zip(g_rows.chunks_exact(pw)) {
+                o_row.copy_from_slice(&g_row[..w]);
+            }
+        }
+    }
+    out
+}
+
+/// One view (C, H, W) into `padded` (H + 2, W + 2, C), edges repeated (PyTorch
+/// `padding_mode='replicate'`).
+fn pad_replicate_channels_last(view: &[f32], padded: &mut [f32], c: usize, h: usize, w: usize) {
+    let pw = w + 2;
+    padded
+        .par_chunks_exact_mut(pw * c)
+        .enumerate()
+        .for_each(|(py, dst_row)| {
+            let y = py.saturating_sub(1).min(h - 1);
+            for ci in 0..c {
+                let src_row = &view[(ci * h + y) * w..(ci * h + y + 1) * w];
+                for (px, dst) in dst_row.chunks_exact_mut(c).enumerate() {
+                    dst[ci] = src_row[px.saturating_sub(1).min(w - 1)];
+                }
+            }
+        });
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The convolution written out term by term, in f64.
+    fn direct(x: &[f32], weight: &[f32], bias: &[f32], dims: [usize; 4], cout: usize) -> Vec<f64> {
+        let [b, c, h, w] = dims;
+        let at = |v: usize, ci: usize, y: isize, xx: isize| {
+            let y = y.clamp(0, h as isize - 1) as usize;
+            let xx = xx.clamp(0, w as isize - 1) as usize;
+            x[((v * c + ci) * h + y) * w + xx] as f64
+        };
+        let mut out = Vec::with_capacity(b * cout * h * w);
+        for v in 0..b {
+            for o in 0..cout {
+                for y in 0..h {
+                    for xx in 0..w {
+                        let mut s = bias[o] as f64;
+                        for ci in 0..c {
+                            for ky in 0..3 {
+                                for kx in 0..3 {
+                                    s += weight[o * c * 9 + ci * 9 + ky * 3 + kx] as f64
+                                        * at(
+                                            v,
+                                            ci,
+                                            y as isize + ky as isize - 1,
+                                            xx as isize + kx as isize - 1,
+                                        );
+                                }
+                            }
+                        }
+                        out.push(s);
+                    }
+                }
+            }
+        }
+        out
+    }
+
+    fn values(n: usize, seed: f32) -> Vec<f32> {
+        (0..n)
+            .map(|i| ((i as f32 * 0.618_034 + seed).fract() - 0.5) * 2.0)
+            .collect()
+    }
+
+    #[test]
+    fn equals_the_direct_sum_on_odd_shapes() {
+        for (dims, cout) in [
+            ([2, 3, 5, 7], 4),
+            ([1, 1, 1, 1], 1),
+            ([3, 5, 1, 6], 2),
+            ([1, 2, 9, 1], 3),
+        ] {
+            let [b, c, h, w] = dims;
+            let x = values(b * c * h * w, 0.1);
+            let weight = values(cout * c * 9, 0.3);
+            let bias = values(cout, 0.7);
+            let w4 = candle_core::Tensor::from_vec(
+                weight.clone(),
+                (cout, c, 3, 3),
+                &candle_core::Device::Cpu,
+            )
+            .unwrap();
+            let taps_first: Vec<f32> = weight_taps_first(&w4)
+                .unwrap()
+                .flatten_all()
+                .unwrap()
+                .to_vec1()
+                .unwrap();
+            let got = convolve(&x, &taps_first, &bias, dims, cout);
+            let want = direct(&x, &weight, &bias, dims, cout);
+            assert_eq!(got.len(), want.len());
+            for (i, (g, e)) in got.iter().zip(&want).enumerate() {
+                assert!(
+                    (*g as f64 - e).abs() <= 1e-5 * (1.0 + e.abs()),
+                    "{dims:?} → {cout}: element {i}: {g} vs {e}"
+                );
+            }
+        }
+    }
+}

@@ -1,0 +1,163 @@
+//! The CPU kernel of [`crate::layers::Linear`]: `x·Wᵀ + b` as one `gemm` that accumulates
+//! onto rows pre-filled with the bias. candle's layer zero-fills its output, multiplies, then
+//! adds the bias in a second pass over the output; in the networks' linear layers those two
+//! passes were about 4% of a forward (`perf`).
+
+use candle_core::backend::BackendStorage;
+use candle_core::{CpuStorage, CustomOp2, CustomOp3, Layout, Shape};
+
+/// `x·Wᵀ (+ b)` on the CPU: x (…, K) and weight (N, K) f32 and contiguous, bias (N); the output
+/// is (…, N). Use [`LinearOp::Bias`] through `apply_op3` and [`LinearOp::NoBias`] through
+/// `apply_op2`.
+pub enum LinearOp {
+    Bias,
+    NoBias,
+}
+
+fn contiguous_f32<'a>(s: &'a CpuStorage, l: &Layout, what: &str) -> candle_core::Result<&'a [f32]> {
+    let CpuStorage::F32(v) = s else {
+        candle_core::bail!("linear: {what} must be f32, got {:?}", s.dtype());
+    };
+    let Some((a, b)) = l.contiguous_offsets() else {
+        candle_core::bail!("linear: {what} must be contiguous");
+    };
+    Ok(&v[a..b])
+}
+
+fn product(
+    (sx, lx): (&CpuStorage, &Layout),
+    (sw, lw): (&CpuStorage, &Layout),
+    bias: Option<&[f32]>,
+) -> candle_core::Result<(CpuStorage, Shape)> {
+    let x_dims = lx.shape().dims();
+    let &[n, k] = lw.shape().dims() else {
+        candle_core::bail!("linear: weight must be (out, in), got {:?}", lw.shape());
+    };
+    if x_dims.last() != Some(&k) || bias.is_some_and(|b| b.len() != n) {
+        candle_core::bail!(
+            "linear: input {:?} and weight {:?} (bias of {:?}) do not match",
+            lx.shape(),
+            lw.shape(),
+            bias.map(<[f32]>::len)
+        );
+    }
+    let x = contiguous_f32(sx, lx, "input")?;
+    let w = contiguous_f32(sw, lw, "weight")?;
+    let rows = x.len() / k.max(1);
+    let mut out = match bias {
+        Some(b) => b.repeat(rows),
+        None => vec![0f32; rows * n],
+    };
+    if rows > 0 && n > 0 && k > 0 {
+        let threads = candle_core::utils::get_num_threads();
+        let parallelism = if threads > 1 {
+            gemm::Parallelism::Rayon(threads)
+        } else {
+            gemm::Parallelism::None
+        };
+        // SAFETY: out is rows × n (row-major), x rows × k (row-major), and the rhs is Wᵀ:
+        // element (kk, j) at w[j·k + kk], inside the (n, k) weight.
+        unsafe {
+            gemm::gemm(
+                rows,
+                n,
+                k,
+                out.as_mut_ptr(),
+                1,
+                n as isize,
+                bias.is_some(),
+                x.as_ptr(),
+                1,
+                k as isize,
+                w.as_ptr(),
+                k as isize,
+                1,
+                1.0,
+                1.0,
+                false,
+                false,
+                false,
+                parallelism,
+            );
+        }
+    }
+    let mut dims = x_dims.to_vec();
+    if let Some(last) = dims.last_mut() {
+        *last = n;
+    }
+    Ok((CpuStorage::F32(out), Shape::from(dims)))
+}
+
+impl CustomOp3 for LinearOp {
+    fn name(&self) -> &'static str {
+        "linear"
+    }
+
+    fn cpu_fwd(
+        &self,
+        sx: &CpuStorage,
+        lx: &Layout,
+        sw: &CpuStorage,
+        lw: &Layout,
+        sb: &CpuStorage,
+        lb: &Layout,
+    ) -> candle_core::Result<(CpuStorage, Shape)> {
+        let bias = contiguous_f32(sb, lb, "bias")?;
+        product((sx, lx), (sw, lw), Some(bias))
+    }
+}
+
+impl CustomOp2 for LinearOp {
+    fn name(&self) -> &'static str {
+        "linear"
+    }
+
+    fn cpu_fwd(
+        &self,
+        sx: &CpuStorage,
+        lx: &Layout,
+        sw: &CpuStorage,
+        lw: &Layout,
+    ) -> candle_core::Result<(CpuStorage, Shape)> {
+        product((sx, lx), (sw, lw), None)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use candle_core::{Device, Module, Tensor};
+
+    #[test]
+    fn equals_candles_linear_layer() {
+        let values = |n: usize, seed: f32| {
+            let v: Vec<f32> = (0..n)
+                .map(|i| ((i as f32 * 0.618_034 + seed).fract() - 0.5) * 2.0)
+                .collect();
+            v
+        };
+        let dev = Device::Cpu;
+        let x = Tensor::from_vec(values(2 * 7 * 13, 0.1), (2, 7, 13), &dev).unwrap();
+        let w = Tensor::from_vec(values(5 * 13, 0.4), (5, 13), &dev).unwrap();
+        let b = Tensor::from_vec(values(5, 0.8), 5, &dev).unwrap();
+        for bias in [Some(b), None] {
+            let want = candle_nn::Linear::new(w.clone(), bias.clone())
+                .forward(&x)
+                .unwrap();
+            let got = match &bias {
+                Some(b) => x.apply_op3_no_bwd(&w, b, &LinearOp::Bias).unwrap(),
+                None => x.apply_op2_no_bwd(&w, &LinearOp::NoBias).unwrap(),
+            };
+            assert_eq!(got.dims(), want.dims());
+            let diff = (got - want)
+                .unwrap()
+                .abs()
+                .unwrap()
+                .max_all()
+                .unwrap()
+                .to_scalar::<f32>()
+                .unwrap();
+            assert!(diff < 1e-5, "bias {}: max |Δ| {diff}", bias.is_some());
+        }
+    }
+}
