@@ -12,6 +12,7 @@
 #   BENCH_DIR    scratch folder: venv, reference source, checkpoints (default target/bench-torch)
 #   PI3_SOURCE   a checkout of github.com/yyfz/Pi3 at 9fa3ddb (default: cloned into BENCH_DIR)
 #   THREADS      threads for both runtimes (default 2)
+#   PAIRS        alternating reference/port runs per case (default 2)
 # Needs python3 with venv, git and network access on the first run (PyPI, GitHub).
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -65,25 +66,39 @@ checkpoint() {
 
 echo "# $(date -u +%Y-%m-%dT%H:%M:%SZ), $(nproc) CPUs: $(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | sed 's/^ //'), $threads threads, f32, torch $("$python" -c 'import torch; print(torch.__version__)')"
 echo
-echo "| case | reference median s | port median s | port / reference | reference peak RSS GiB | port peak RSS GiB | load before → after |"
-echo "|---|---:|---:|---:|---:|---:|---|"
+# The machine's speed drifts within minutes (a shared virtual machine), so each case runs in
+# PAIRS alternating pairs (reference, then port) and the table gives the median over the pairs
+# of each runtime's own median, with every pair's two figures beside it.
+pairs="${PAIRS:-2}"
+# The median of the numbers given (mean of the two middle ones for an even count).
+median() { "$python" -c "import statistics,sys; print(statistics.median(float(x) for x in sys.argv[1:]))" "$@"; }
+
+echo "| case | reference median s | port median s | port / reference | pairs (reference / port s) | reference peak RSS GiB | port peak RSS GiB | load before → after |"
+echo "|---|---:|---:|---:|---|---:|---:|---|"
 for case in "${cases[@]}"; do
     before=$(cut -d' ' -f1 /proc/loadavg)
-    if [[ "$case" == attn_* ]]; then
-        ref=$(reference_case "$case" "$source_dir" --threads "$threads")
-        out=$("$port" "$case")
-        port_s=$(sed -E 's/.*fused ([0-9.]+) s.*/\1/' <<<"$out")
+    ref_runs=() port_runs=() detail=()
+    for _ in $(seq "$pairs"); do
+        if [[ "$case" == attn_* ]]; then
+            ref=$(reference_case "$case" "$source_dir" --threads "$threads")
+            out=$("$port" "$case")
+            port_s=$(sed -E 's/.*fused ([0-9.]+) s.*/\1/' <<<"$out")
+        else
+            weights=$(checkpoint "${case%%_n*}")
+            ref=$(reference_case "$case" "$source_dir" --weights "$weights" --threads "$threads")
+            out=$("$port" "$case" --weights "$weights")
+            port_s=$(port_field "$out" "median")
+        fi
         port_rss=$(port_field "$out" "peak RSS")
-    else
-        weights=$(checkpoint "${case%%_n*}")
-        ref=$(reference_case "$case" "$source_dir" --weights "$weights" --threads "$threads")
-        out=$("$port" "$case" --weights "$weights")
-        port_s=$(port_field "$out" "median")
-        port_rss=$(port_field "$out" "peak RSS")
-    fi
-    ref_s=$(json_field "$ref" median_s)
-    ref_rss=$(json_field "$ref" peak_rss_gib)
+        ref_s=$(json_field "$ref" median_s)
+        ref_rss=$(json_field "$ref" peak_rss_gib)
+        ref_runs+=("$ref_s") port_runs+=("$port_s")
+        detail+=("$(printf '%.2f / %.2f' "$ref_s" "$port_s")")
+    done
+    ref_s=$(median "${ref_runs[@]}")
+    port_s=$(median "${port_runs[@]}")
     after=$(cut -d' ' -f1 /proc/loadavg)
-    printf '| %s | %.3f | %.3f | %.2f× | %.2f | %.2f | %s → %s |\n' "$case" "$ref_s" "$port_s" \
-        "$("$python" -c "print($port_s / $ref_s)")" "$ref_rss" "$port_rss" "$before" "$after"
+    printf '| %s | %.3f | %.3f | %.2f× | %s | %.2f | %.2f | %s → %s |\n' "$case" "$ref_s" "$port_s" \
+        "$("$python" -c "print($port_s / $ref_s)")" "$(IFS=';'; echo "${detail[*]}" | sed 's/;/; /g')" \
+        "$ref_rss" "$port_rss" "$before" "$after"
 done
