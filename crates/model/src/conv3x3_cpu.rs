@@ -14,7 +14,7 @@
 //! from the same products in the same order whatever the thread count (`gemm` splits rows and
 //! columns, never the sum).
 
-use candle_core::backend::BackendStorage;
+use crate::cpu_map::{contiguous_f32, gemm_parallelism};
 use candle_core::{CpuStorage, CustomOp3, Layout, Shape};
 use rayon::prelude::*;
 
@@ -29,16 +29,6 @@ pub fn weight_taps_first(w: &candle_core::Tensor) -> candle_core::Result<candle_
     w.permute((0, 2, 3, 1))?
         .contiguous()?
         .reshape((cout, 9 * c))
-}
-
-fn contiguous_f32<'a>(s: &'a CpuStorage, l: &Layout, what: &str) -> candle_core::Result<&'a [f32]> {
-    let CpuStorage::F32(v) = s else {
-        candle_core::bail!("conv3x3: {what} must be f32, got {:?}", s.dtype());
-    };
-    let Some((a, b)) = l.contiguous_offsets() else {
-        candle_core::bail!("conv3x3: {what} must be contiguous");
-    };
-    Ok(&v[a..b])
 }
 
 impl CustomOp3 for Conv3x3Replicate {
@@ -72,9 +62,9 @@ impl CustomOp3 for Conv3x3Replicate {
         if h == 0 || w == 0 || c == 0 {
             candle_core::bail!("conv3x3: empty input {:?}", l1.shape());
         }
-        let x = contiguous_f32(s1, l1, "input")?;
-        let weight = contiguous_f32(s2, l2, "weight")?;
-        let bias = contiguous_f32(s3, l3, "bias")?;
+        let x = contiguous_f32(s1, l1, "conv3x3", "input")?;
+        let weight = contiguous_f32(s2, l2, "conv3x3", "weight")?;
+        let bias = contiguous_f32(s3, l3, "conv3x3", "bias")?;
         let out = convolve(x, weight, bias, [b, c, h, w], cout);
         Ok((CpuStorage::F32(out), Shape::from((b, cout, h, w))))
     }
@@ -89,12 +79,7 @@ fn convolve(x: &[f32], weight: &[f32], bias: &[f32], dims: [usize; 4], cout: usi
     let mut padded = vec![0f32; ((h + 2) * pw + 2) * c];
     let mut grid = vec![0f32; cout * cols];
     let mut out = vec![0f32; b * cout * h * w];
-    let threads = candle_core::utils::get_num_threads();
-    let parallelism = if threads > 1 {
-        gemm::Parallelism::Rayon(threads)
-    } else {
-        gemm::Parallelism::None
-    };
+    let parallelism = gemm_parallelism();
     for (view, out_view) in x
         .chunks_exact(c * h * w)
         .zip(out.chunks_exact_mut(cout * h * w))

@@ -1,5 +1,7 @@
 //! Element-wise kernels of our own on CPU f32 tensors (GELU, bf16 rounding): the input is
 //! copied once and the copy transformed in place, as one candle op without a backward pass.
+//! Also the two checks every CPU op of this crate makes: an operand's f32 values, and the
+//! thread setting of its `gemm` calls.
 
 use candle_core::backend::BackendStorage;
 use candle_core::{CpuStorage, CustomOp1, Layout, Shape, Tensor};
@@ -15,13 +17,7 @@ impl CustomOp1 for InPlaceF32 {
     }
 
     fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> candle_core::Result<(CpuStorage, Shape)> {
-        let CpuStorage::F32(v) = s else {
-            candle_core::bail!("{}: f32 only, got {:?}", self.name, s.dtype());
-        };
-        let Some((a, b)) = l.contiguous_offsets() else {
-            candle_core::bail!("{}: contiguous input only", self.name);
-        };
-        let mut out = v[a..b].to_vec();
+        let mut out = contiguous_f32(s, l, self.name, "input")?.to_vec();
         (self.transform)(&mut out);
         Ok((CpuStorage::F32(out), l.shape().clone()))
     }
@@ -35,4 +31,30 @@ pub fn map_f32(
 ) -> candle_core::Result<Tensor> {
     t.contiguous()?
         .apply_op1_no_bwd(&InPlaceF32 { name, transform })
+}
+
+/// The f32 values of a contiguous CPU operand, or an error naming the op and the operand.
+pub fn contiguous_f32<'a>(
+    s: &'a CpuStorage,
+    l: &Layout,
+    op: &str,
+    what: &str,
+) -> candle_core::Result<&'a [f32]> {
+    let CpuStorage::F32(v) = s else {
+        candle_core::bail!("{op}: {what} must be f32, got {:?}", s.dtype());
+    };
+    let Some((a, b)) = l.contiguous_offsets() else {
+        candle_core::bail!("{op}: {what} must be contiguous");
+    };
+    Ok(&v[a..b])
+}
+
+/// `gemm`'s parallelism for candle's thread count, as candle's own matrix product sets it.
+pub fn gemm_parallelism() -> gemm::Parallelism {
+    let threads = candle_core::utils::get_num_threads();
+    if threads > 1 {
+        gemm::Parallelism::Rayon(threads)
+    } else {
+        gemm::Parallelism::None
+    }
 }

@@ -3,7 +3,7 @@
 //! adds the bias in a second pass over the output; in the networks' linear layers those two
 //! passes were about 4% of a forward (`perf`).
 
-use candle_core::backend::BackendStorage;
+use crate::cpu_map::{contiguous_f32, gemm_parallelism};
 use candle_core::{CpuStorage, CustomOp2, CustomOp3, Layout, Shape};
 
 /// `x·Wᵀ (+ b)` on the CPU: x (…, K) and weight (N, K) f32 and contiguous, bias (N); the output
@@ -12,16 +12,6 @@ use candle_core::{CpuStorage, CustomOp2, CustomOp3, Layout, Shape};
 pub enum LinearOp {
     Bias,
     NoBias,
-}
-
-fn contiguous_f32<'a>(s: &'a CpuStorage, l: &Layout, what: &str) -> candle_core::Result<&'a [f32]> {
-    let CpuStorage::F32(v) = s else {
-        candle_core::bail!("linear: {what} must be f32, got {:?}", s.dtype());
-    };
-    let Some((a, b)) = l.contiguous_offsets() else {
-        candle_core::bail!("linear: {what} must be contiguous");
-    };
-    Ok(&v[a..b])
 }
 
 fn product(
@@ -41,20 +31,15 @@ fn product(
             bias.map(<[f32]>::len)
         );
     }
-    let x = contiguous_f32(sx, lx, "input")?;
-    let w = contiguous_f32(sw, lw, "weight")?;
+    let x = contiguous_f32(sx, lx, "linear", "input")?;
+    let w = contiguous_f32(sw, lw, "linear", "weight")?;
     let rows = x.len() / k.max(1);
     let mut out = match bias {
         Some(b) => b.repeat(rows),
         None => vec![0f32; rows * n],
     };
     if rows > 0 && n > 0 && k > 0 {
-        let threads = candle_core::utils::get_num_threads();
-        let parallelism = if threads > 1 {
-            gemm::Parallelism::Rayon(threads)
-        } else {
-            gemm::Parallelism::None
-        };
+        let parallelism = gemm_parallelism();
         // SAFETY: out is rows × n (row-major), x rows × k (row-major), and the rhs is Wᵀ:
         // element (kk, j) at w[j·k + kk], inside the (n, k) weight.
         unsafe {
@@ -102,7 +87,7 @@ impl CustomOp3 for LinearOp {
         sb: &CpuStorage,
         lb: &Layout,
     ) -> candle_core::Result<(CpuStorage, Shape)> {
-        let bias = contiguous_f32(sb, lb, "bias")?;
+        let bias = contiguous_f32(sb, lb, "linear", "bias")?;
         product((sx, lx), (sw, lw), Some(bias))
     }
 }
@@ -149,14 +134,7 @@ mod tests {
                 None => x.apply_op2_no_bwd(&w, &LinearOp::NoBias).unwrap(),
             };
             assert_eq!(got.dims(), want.dims());
-            let diff = (got - want)
-                .unwrap()
-                .abs()
-                .unwrap()
-                .max_all()
-                .unwrap()
-                .to_scalar::<f32>()
-                .unwrap();
+            let diff = crate::compare::max_abs(&(got - want).unwrap()).unwrap();
             assert!(diff < 1e-5, "bias {}: max |Δ| {diff}", bias.is_some());
         }
     }
