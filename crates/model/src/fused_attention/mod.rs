@@ -17,10 +17,11 @@ pub use exp::RowKernels as SoftmaxKernels;
 
 /// Query rows per task: enough rows to amortise packing each key tile, few enough that a
 /// 30-view chunk gives thousands of tasks for the threads to share. (64–256 × 256–1024 were
-/// timed on the 30-view global attention; 128 × 512 was among the fastest with the smaller
-/// score tile.)
-const QUERY_TILE: usize = 128;
-/// Keys per tile: the score tile (128 × 512 f32, 256 KiB) and the key and value tiles stay in L2.
+/// timed on the 30-view global attention: on an AVX-512 Xeon 128 × 512 and 256 × 512 were
+/// level; on an AVX2 EPYC 256 × 512 was the fastest in each of four alternating rounds,
+/// 1.95–2.43 s against 2.22–2.80 s for 128 × 512.)
+const QUERY_TILE: usize = 256;
+/// Keys per tile: the score tile (256 × 512 f32, 512 KiB) and the key and value tiles.
 const KEY_TILE: usize = 512;
 
 /// `softmax(q·kᵀ·scale)·v` as a candle op on (B, H, L, D) f32 tensors whose last dimension is
