@@ -37,12 +37,10 @@ impl Module for Linear {
             && x.dtype() == candle_core::DType::F32
             && self.weight.is_contiguous()
         {
-            let x = precision.round_on_cpu(&x.contiguous()?)?;
-            let y = match &self.bias {
-                Some(b) => x.apply_op3_no_bwd(&self.weight, b, &LinearOp::Bias)?,
-                None => x.apply_op2_no_bwd(&self.weight, &LinearOp::NoBias)?,
-            };
-            return precision.round_on_cpu(&y);
+            return precision.cpu_product(x, |x| match &self.bias {
+                Some(b) => x.apply_op3_no_bwd(&self.weight, b, &LinearOp::Bias),
+                None => x.apply_op2_no_bwd(&self.weight, &LinearOp::NoBias),
+            });
         }
         let dims = x.dims();
         let k = *dims.last().unwrap_or(&1);
@@ -197,13 +195,13 @@ impl Conv3x3 {
         }
         // The weight's order follows its device (see `load`).
         if self.weight.device().is_cpu() {
-            let x = self.precision.round_on_cpu(&x.contiguous()?)?;
-            let y = x.apply_op3_no_bwd(
-                &self.weight,
-                &self.bias,
-                &crate::conv3x3_cpu::Conv3x3Replicate,
-            )?;
-            return Ok(self.precision.round_on_cpu(&y)?);
+            return Ok(self.precision.cpu_product(x, |x| {
+                x.apply_op3_no_bwd(
+                    &self.weight,
+                    &self.bias,
+                    &crate::conv3x3_cpu::Conv3x3Replicate,
+                )
+            })?);
         }
         let padded = x.pad_with_same(2, 1, 1)?.pad_with_same(3, 1, 1)?;
         let per_row = 9 * c * w;

@@ -75,6 +75,18 @@ impl Precision {
         }
     }
 
+    /// `product(x)` on the CPU as a product of this format: `x` (an f32 activation) rounded
+    /// to the format before, the result after (no rounding in f32). For the crate's own CPU
+    /// products, whose weights are stored by [`Self::store`].
+    pub(crate) fn cpu_product(
+        self,
+        x: &Tensor,
+        product: impl FnOnce(&Tensor) -> candle_core::Result<Tensor>,
+    ) -> candle_core::Result<Tensor> {
+        let x = self.round_on_cpu(&x.contiguous()?)?;
+        self.round_on_cpu(&product(&x)?)
+    }
+
     /// `a · b` where the operand on side `weight` is a stored weight (see [`Self::store`]) and
     /// the other an f32 activation; the result is f32, rounded to the format as the product's
     /// output is.
