@@ -9,7 +9,7 @@
 //! strided view of the buffer. The output starts as the bias and accumulates the three
 //! products. The column matrix the first version built (nine copies of the input, assembled
 //! by candle's `cat` and strided copies) cost as much time as the products in Pi3X's conv
-//! heads, and nine products with K = C over a channels-first buffer ran 1.05–1.7× slower than
+//! heads, and nine products with K = C over a channels-first buffer ran 1.04–1.7× slower than
 //! these three (`perf`; a standalone timing of the four head shapes). Each output element comes
 //! from the same products in the same order whatever the thread count (`gemm` splits rows and
 //! columns, never the sum).
