@@ -3,7 +3,6 @@
 //! which is what lets an interrupted reconstruction resume from what is on disk.
 
 use crate::error::{IoError, Result};
-use std::io::Write as _;
 use std::path::{Path, PathBuf};
 
 /// Suffix of in-flight temporary files; leftovers of a killed run carry it and are ignored.
@@ -17,10 +16,19 @@ fn temp_path(path: &Path) -> PathBuf {
 
 /// Write `bytes` to `path` atomically.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+    write_atomic_with(path, |w| w.write_all(bytes))
+}
+
+/// Stream a file to `path` atomically: `fill` writes it (buffered) into the temporary file.
+pub fn write_atomic_with(
+    path: &Path,
+    fill: impl FnOnce(&mut dyn std::io::Write) -> std::io::Result<()>,
+) -> Result<()> {
     let tmp = temp_path(path);
     let result = (|| -> std::io::Result<()> {
-        let mut f = std::fs::File::create(&tmp)?;
-        f.write_all(bytes)?;
+        let mut w = std::io::BufWriter::new(std::fs::File::create(&tmp)?);
+        fill(&mut w)?;
+        let f = w.into_inner().map_err(|e| e.into_error())?;
         f.sync_all()?;
         std::fs::rename(&tmp, path)
     })();

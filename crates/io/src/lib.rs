@@ -13,6 +13,7 @@ pub mod cameras_json;
 pub mod cams;
 pub mod chunk_artifact;
 pub mod cloud_plot;
+pub mod cog;
 pub mod colmap;
 pub mod depth;
 pub mod error;

@@ -1,0 +1,72 @@
+"""Regenerates crates/io/tests/fixtures/cog_gdal.json: what GDAL (through rasterio) reads from
+the Cloud-Optimized GeoTIFFs geoff3d writes: CRS, geotransform, size, data type, nodata, block
+size, compression, predictor, overview factors, statistics of the valid pixels, and GDAL's own
+the COG rules as rio-cogeo's validator checks them (GDAL's: tiled, overviews, directories
+before data, smallest overview's data first). The SHA-256 of each file ties
+the answers to the exact bytes: the Rust test writes the same files again and compares hashes.
+
+One-off, from the repository root, in a scratch virtual environment:
+    python3 -m venv /tmp/oracle && /tmp/oracle/bin/pip install rasterio rio-cogeo numpy
+    /tmp/oracle/bin/python scripts/make_cog_gdal_fixture.py
+"""
+
+import hashlib
+import json
+import pathlib
+import subprocess
+import tempfile
+
+import numpy as np
+import rasterio
+from rio_cogeo.cogeo import cog_validate
+
+OUT = pathlib.Path("crates/io/tests/fixtures/cog_gdal.json")
+
+with tempfile.TemporaryDirectory() as tmp:
+    subprocess.run(
+        ["cargo", "run", "--release", "-q", "-p", "geoff3d-io", "--example", "cog_check_files", "--", tmp],
+        check=True,
+    )
+    answers = {
+        "gdal_version": rasterio.__gdal_version__,
+        "rasterio_version": rasterio.__version__,
+        "files": {},
+    }
+    for path in sorted(pathlib.Path(tmp).glob("*.tif")):
+        with rasterio.open(path) as ds:
+            band = ds.read(1, masked=True)
+            if ds.count == 4:
+                mask = ds.read(4) > 0
+                valid = ds.read(1)[mask].astype(np.float64)
+            else:
+                valid = band.compressed().astype(np.float64)
+            valid_cog, cog_errors, cog_warnings = cog_validate(str(path), quiet=True)
+            answers["files"][path.name] = {
+                "cog_valid": valid_cog,
+                "cog_errors": cog_errors,
+                "cog_warnings": cog_warnings,
+                "sha256": hashlib.sha256(path.read_bytes()).hexdigest(),
+                "epsg": ds.crs.to_epsg(),
+                "crs_name": ds.crs.to_dict().get("proj", "")
+                + " zone "
+                + str(ds.crs.to_dict().get("zone", "")),
+                "transform": list(ds.transform)[:6],
+                "width": ds.width,
+                "height": ds.height,
+                "count": ds.count,
+                "dtypes": list(ds.dtypes),
+                "nodata": ds.nodata,
+                "block_shapes": [list(s) for s in ds.block_shapes],
+                "tiled": bool(ds.profile.get("tiled", False)),
+                "compression": ds.compression.name if ds.compression else None,
+                "predictor": ds.tags(ns="IMAGE_STRUCTURE").get("PREDICTOR"),
+                "interleave": ds.interleaving.name if ds.interleaving else None,
+                "color_interp": [c.name for c in ds.colorinterp],
+                "overviews": ds.overviews(1),
+                "valid_pixels": int(valid.size),
+                "band1_min": float(valid.min()),
+                "band1_max": float(valid.max()),
+                "band1_mean": float(valid.mean()),
+            }
+    OUT.write_text(json.dumps(answers, indent=1, sort_keys=True) + "\n")
+    print(f"wrote {OUT}")
