@@ -33,6 +33,9 @@ enum Command {
     Bench(commands::bench::BenchCommand),
     /// Score a reconstruction against ground truth (point, pose and seam metrics).
     Eval(commands::eval::EvalArgs),
+    /// Make a finished run's maps again from its outputs (e.g. at another resolution).
+    #[command(subcommand)]
+    Export(commands::export::ExportCommand),
     /// Inspect checkpoints and run the networks on named tensors.
     #[command(subcommand)]
     Weights(commands::weights::WeightsCommand),
@@ -56,6 +59,7 @@ fn main() {
         Command::Bench(cmd) => commands::bench::run(cmd),
         Command::Eval(args) => commands::eval::run(args),
         Command::Weights(cmd) => commands::weights::run(cmd),
+        Command::Export(cmd) => commands::export::run(cmd),
     };
     if let Err(err) = result {
         eprintln!("error: {err:#}");

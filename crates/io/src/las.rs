@@ -237,7 +237,7 @@ pub fn write_las_utm(path: &Path, cloud_local: &PointCloud, origin: Geodetic) ->
 }
 
 /// Local ENU about `origin` to (easting, northing, ellipsoidal height) in `zone`, in parallel.
-fn enu_to_utm(points: &[[f64; 3]], origin: Geodetic, zone: UtmZone) -> Vec<[f64; 3]> {
+pub fn enu_to_utm(points: &[[f64; 3]], origin: Geodetic, zone: UtmZone) -> Vec<[f64; 3]> {
     let frame = EnuFrame::new(origin);
     let mut out = vec![[0.0; 3]; points.len()];
     out.par_chunks_mut(UTM_CHUNK)

@@ -151,6 +151,24 @@ fn output_does_not_depend_on_the_thread_count() {
 }
 
 #[test]
+fn geotiffs_read_back_with_their_grid() {
+    let dir = tempfile::tempdir().unwrap();
+    for rgba in [false, true] {
+        let path = dir.path().join("m.tif");
+        let raster = check_pattern(300, 270, rgba);
+        write_cog(&path, &GRID, raster.clone()).unwrap();
+        let (grid, back) = geoff3d_io::cog::read_geotiff(&path).unwrap();
+        assert_eq!(grid, GRID);
+        assert_eq!(back, raster);
+    }
+    std::fs::write(dir.path().join("x.tif"), b"II*\0junk").unwrap();
+    let err = geoff3d_io::cog::read_geotiff(&dir.path().join("x.tif"))
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("x.tif"), "{err}");
+}
+
+#[test]
 fn bad_rasters_are_refused_with_the_file_named() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("bad.tif");

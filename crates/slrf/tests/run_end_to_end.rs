@@ -14,16 +14,21 @@ use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::OnceLock;
 
+/// The small block scene of these tests.
+fn synth_options() -> SynthOptions {
+    let mut o = SynthOptions::new(Preset::Block, 3);
+    o.views = Some(60);
+    o.width = 128;
+    o.height = 96;
+    o
+}
+
 /// One generated block scene shared by the tests (kept for the whole test binary).
 fn scene_dir() -> &'static Path {
     static DIR: OnceLock<tempfile::TempDir> = OnceLock::new();
     DIR.get_or_init(|| {
         let dir = tempfile::tempdir().unwrap();
-        let mut o = SynthOptions::new(Preset::Block, 3);
-        o.views = Some(60);
-        o.width = 128;
-        o.height = 96;
-        generate_scene(&o, dir.path(), &|_| {}, &|| {}).unwrap();
+        generate_scene(&synth_options(), dir.path(), &|_| {}, &|| {}).unwrap();
         dir
     })
     .path()
@@ -115,6 +120,41 @@ fn anchored_run_is_georeferenced_and_complete() {
     // Without any evaluation alignment the cameras sit on the GT within the simulated noise.
     let err = median_centre_error(&scene, out.path());
     assert!(err < 0.5, "median centre error {err} m");
+    // Each cell keeps its highest point, so the simulated per-view depth bias (1% of ~100 m,
+    // several views per cell) lifts the DSM by about the expected maximum of those biases:
+    // measured +1.9 m mean, 1.6 m median |error| at 2.4 m cells. A wrong zone, datum or
+    // grid would be off by far more.
+    let acc = dsm_accuracy(&r, out.path());
+    assert!(acc.completeness > 0.97, "{acc:?}");
+    assert!(
+        acc.mean_error_m.abs() < 2.5 && acc.median_abs_error_m < 2.0,
+        "{acc:?}"
+    );
+}
+
+/// The DSM of a run read back from dsm.tif and scored against the scene's exact surface.
+fn dsm_accuracy(r: &RunReport, out: &Path) -> geoff3d_synth::surface_truth::DsmAccuracy {
+    let dsm = r.outputs.dsm.as_ref().expect("dsm.tif written");
+    assert!(r.outputs.files.contains(&"dsm.tif".to_string()));
+    let (grid, raster) = geoff3d_io::cog::read_geotiff(&out.join("dsm.tif")).unwrap();
+    assert_eq!(
+        (grid.epsg, grid.cell, grid.west, grid.north),
+        (dsm.epsg, dsm.resolution_m, dsm.west, dsm.north)
+    );
+    let geoff3d_io::cog::Pixels::Float32 { values, nodata } = raster.pixels else {
+        panic!("float DSM")
+    };
+    let truth = geoff3d_synth::plan_scene(&synth_options()).unwrap();
+    let cams: Vec<_> = truth.poses.iter().map(|p| (*p, truth.intrinsics)).collect();
+    geoff3d_synth::surface_truth::dsm_accuracy(
+        &truth.world,
+        truth.origin,
+        &cams,
+        &grid,
+        &values,
+        raster.width,
+        nodata,
+    )
 }
 
 #[test]
@@ -124,6 +164,12 @@ fn exact_predictor_reproduces_ground_truth() {
     let p = SimulatedPredictor::new(&scene, Profile::anchored().without_errors()).unwrap();
     let r = run_default(&scene, &plan, &p, out.path(), OutputMode::Fresh);
     assert!(median_centre_error(&scene, out.path()) < 1e-3);
+    // An exact cloud: only the cells' discretisation (highest point vs the centre's height).
+    let acc = dsm_accuracy(&r, out.path());
+    assert!(
+        acc.completeness > 0.98 && acc.median_abs_error_m < 0.1,
+        "{acc:?}"
+    );
     for e in &r.edges {
         assert!(
             e.transform.translation.iter().all(|t| t.abs() < 1e-3),

@@ -18,6 +18,7 @@ pub mod profile;
 pub mod render;
 pub mod scene_writer;
 pub mod simulated;
+pub mod surface_truth;
 pub mod texture;
 pub mod world;
 

@@ -526,6 +526,13 @@ impl World {
         self.z_range
     }
 
+    /// Height of the top surface (roofs, canopy, terrain) at (x, y): what a DSM holds.
+    pub fn surface_height(&self, x: f64, y: f64) -> Option<f64> {
+        let top = self.z_range[1] + 1.0;
+        self.intersect(&Vec3::new(x, y, top), &Vec3::new(0.0, 0.0, -1.0))
+            .map(|hit| top - hit.t)
+    }
+
     /// First surface hit along `o + t·d`, t > 0.
     pub fn intersect(&self, o: &Vec3, d: &Vec3) -> Option<Hit> {
         // Only the slab of z where the world has geometry can hold a hit.

@@ -5,6 +5,7 @@ pub mod bench_fuzz;
 pub mod bench_slrf;
 pub mod demo;
 pub mod eval;
+pub mod export;
 mod fuzz_mutate;
 pub mod plan;
 pub mod reconstruct;

@@ -98,6 +98,8 @@ pub struct RunOptions {
     /// Longest side of the working resolution (rounded down to multiples of 14).
     #[arg(long, default_value_t = 518)]
     pub max_side: u32,
+    #[command(flatten)]
+    pub maps: super::export::MapOptions,
 }
 
 #[derive(Args, Debug)]
@@ -158,6 +160,7 @@ impl RunOptions {
             KeepArg::WeightedMean => VoxelKeep::WeightedMean,
         };
         s.fusion.max_points = self.max_points.map(|m| m as usize);
+        s.maps = self.maps.settings();
         Ok(s)
     }
 

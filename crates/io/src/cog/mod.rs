@@ -11,7 +11,10 @@
 
 mod ifd;
 mod overview;
+mod read;
 mod tiles;
+
+pub use read::read_geotiff;
 
 use crate::error::{IoError, Result};
 use ifd::Entry;

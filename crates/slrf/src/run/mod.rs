@@ -75,6 +75,9 @@ pub struct RunSettings {
     pub fusion: FusionSettings,
     /// Points written to COLMAP's points3D.txt (a seeded subsample of the fused cloud).
     pub colmap_max_points: usize,
+    /// The maps (DSM) of georeferenced runs; `None`: no rasters.
+    #[serde(default)]
+    pub maps: Option<crate::maps::MapSettings>,
 }
 
 impl Default for RunSettings {
@@ -97,6 +100,7 @@ impl RunSettings {
             correspondences: CorrespondenceSettings::default(),
             fusion: FusionSettings::default(),
             colmap_max_points: 100_000,
+            maps: Some(crate::maps::MapSettings::default()),
         }
     }
 }
@@ -624,6 +628,7 @@ pub fn reconstruct(
         &store,
         &aligned.final_,
         &cloud,
+        voxel,
         &mut notes,
     )?;
     timings.export = t0.elapsed().as_secs_f64();

@@ -20,6 +20,9 @@ pub struct Written {
     /// EPSG code of `points.laz`, when written.
     pub laz_epsg: Option<u32>,
     pub colmap_points: usize,
+    /// `dsm.tif`, when written.
+    #[serde(default)]
+    pub dsm: Option<crate::maps::DsmReport>,
 }
 
 /// The points at `keep` (sorted indices) with their attributes.
@@ -127,6 +130,7 @@ pub fn write_outputs(
     store: &ChunkStore,
     transforms: &[Sim3],
     cloud: &PointCloud,
+    voxel: f64,
     notes: &mut Vec<String>,
 ) -> Result<Written, SlrfError> {
     let out = req.out;
@@ -182,6 +186,10 @@ pub fn write_outputs(
             files.push("sparse/0".into());
         }
     }
+    let dsm = write_maps(req, &cams, cloud, voxel, notes);
+    if let Some(d) = &dsm {
+        files.push(d.file.clone());
+    }
     let plan_path = out.join("plan.json");
     let text = serde_json::to_string_pretty(req.plan).expect("plan serialises") + "\n";
     geoff3d_io::atomic::write_atomic(&plan_path, text.as_bytes())?;
@@ -191,5 +199,45 @@ pub fn write_outputs(
         cameras: cams.len(),
         laz_epsg,
         colmap_points,
+        dsm,
     })
+}
+
+/// The maps of a georeferenced run with maps enabled. A map that cannot be made is a note,
+/// not a failed run: the cloud and cameras are already on disk, and `geoff3d export` can make
+/// it again with other settings.
+fn write_maps(
+    req: &RunRequest,
+    cams: &[(String, Se3, Pinhole, usize)],
+    cloud: &PointCloud,
+    voxel: f64,
+    notes: &mut Vec<String>,
+) -> Option<crate::maps::DsmReport> {
+    let settings = req.settings.maps?;
+    let Some(origin) = req.scene.frame.origin() else {
+        notes.push("dsm.tif not written: the scene frame is local (no geodetic origin)".into());
+        return None;
+    };
+    let cameras: Vec<(Se3, Pinhole)> = cams.iter().map(|(_, p, k, _)| (*p, *k)).collect();
+    let heights = crate::maps::height_reference(
+        req.scene
+            .views
+            .iter()
+            .filter(|v| v.excluded.is_none())
+            .map(|v| v.altitude_kind),
+    );
+    let inputs = crate::maps::MapInputs {
+        cloud,
+        cameras: &cameras,
+        origin,
+        voxel,
+        heights: &heights,
+    };
+    match crate::maps::write_dsm(req.out, &inputs, &settings) {
+        Ok(report) => Some(report),
+        Err(e) => {
+            notes.push(format!("dsm.tif not written: {e}"));
+            None
+        }
+    }
 }
