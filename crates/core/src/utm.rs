@@ -48,6 +48,19 @@ impl UtmZone {
         (if self.north { 32600 } else { 32700 }) + self.number as u32
     }
 
+    /// The zone of an EPSG code of "WGS 84 / UTM zone …" (32601–32660, 32701–32760).
+    pub fn from_epsg(epsg: u32) -> Option<UtmZone> {
+        let (north, number) = match epsg {
+            32601..=32660 => (true, epsg - 32600),
+            32701..=32760 => (false, epsg - 32700),
+            _ => return None,
+        };
+        Some(UtmZone {
+            number: number as u8,
+            north,
+        })
+    }
+
     /// OGC WKT (version 1) of the zone, as recorded in LAS files.
     pub fn wkt(&self) -> String {
         let hemi = if self.north { "N" } else { "S" };
@@ -191,6 +204,18 @@ pub fn from_utm(u: &Utm, h: f64) -> Geodetic {
 mod tests {
     use super::*;
     use proptest::prelude::*;
+
+    #[test]
+    fn epsg_codes_round_trip() {
+        for number in [1u8, 32, 60] {
+            for north in [true, false] {
+                let z = UtmZone { number, north };
+                assert_eq!(UtmZone::from_epsg(z.epsg()), Some(z));
+            }
+        }
+        assert_eq!(UtmZone::from_epsg(4326), None);
+        assert_eq!(UtmZone::from_epsg(32661), None);
+    }
 
     #[test]
     fn zones_and_exceptions() {

@@ -130,6 +130,9 @@ fn anchored_run_is_georeferenced_and_complete() {
         acc.mean_error_m.abs() < 2.5 && acc.median_abs_error_m < 2.0,
         "{acc:?}"
     );
+    // Measured 26.9 dB over 94% of the render's cells.
+    let (psnr, covered) = ortho_psnr(&r, out.path());
+    assert!(psnr > 24.0 && covered > 0.9, "{psnr} dB, {covered}");
 }
 
 /// The DSM of a run read back from dsm.tif and scored against the scene's exact surface.
@@ -157,6 +160,26 @@ fn dsm_accuracy(r: &RunReport, out: &Path) -> geoff3d_synth::surface_truth::DsmA
     )
 }
 
+/// The orthophoto read back from orthophoto.tif against the scene's orthographic render:
+/// (PSNR dB, fraction of the render's cells covered).
+fn ortho_psnr(r: &RunReport, out: &Path) -> (f64, f64) {
+    let ortho = r.outputs.ortho.as_ref().expect("orthophoto.tif written");
+    let (grid, raster) = geoff3d_io::cog::read_geotiff(&out.join("orthophoto.tif")).unwrap();
+    assert_eq!((grid.epsg, grid.cell), (ortho.epsg, ortho.resolution_m));
+    let geoff3d_io::cog::Pixels::Rgba8 { pixels } = raster.pixels else {
+        panic!("RGBA orthophoto")
+    };
+    let truth = geoff3d_synth::plan_scene(&synth_options()).unwrap();
+    let render = geoff3d_synth::surface_truth::orthographic_render(
+        &truth.world,
+        truth.origin,
+        &grid,
+        raster.width,
+        raster.height,
+    );
+    geoff3d_synth::surface_truth::ortho_psnr(&pixels, &render)
+}
+
 #[test]
 fn exact_predictor_reproduces_ground_truth() {
     let (scene, plan) = load();
@@ -164,6 +187,10 @@ fn exact_predictor_reproduces_ground_truth() {
     let p = SimulatedPredictor::new(&scene, Profile::anchored().without_errors()).unwrap();
     let r = run_default(&scene, &plan, &p, out.path(), OutputMode::Fresh);
     assert!(median_centre_error(&scene, out.path()) < 1e-3);
+    // The orthophoto resamples 128 × 96 renders at their own GSD: the blur of that resampling
+    // bounds the PSNR (measured 27.2 dB, 95% of the render's cells covered).
+    let (psnr, covered) = ortho_psnr(&r, out.path());
+    assert!(psnr > 25.0 && covered > 0.9, "{psnr} dB, {covered}");
     // An exact cloud: only the cells' discretisation (highest point vs the centre's height).
     let acc = dsm_accuracy(&r, out.path());
     assert!(

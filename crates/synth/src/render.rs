@@ -2,7 +2,7 @@
 //! sun plus sky light, exact z-depth (the hit's camera-frame z; sky = 0).
 
 use crate::texture::albedo;
-use crate::world::World;
+use crate::world::{Hit, World};
 use geoff3d_core::predictor::{Map2, RgbImage};
 use geoff3d_core::{Pinhole, Se3, Vec3};
 use rayon::prelude::*;
@@ -44,6 +44,20 @@ fn sky(d_world: &Vec3) -> [f64; 3] {
     [0.55 - 0.25 * up, 0.7 - 0.2 * up, 0.9 - 0.05 * up]
 }
 
+/// Linear colour of the surface hit at `p` by a ray along `d`: Lambertian under the sun plus
+/// ambient light, so it does not depend on where the surface is seen from.
+pub fn shade(world: &World, light: &Lighting, hit: &Hit, p: &Vec3, d: &Vec3) -> [f64; 3] {
+    // Faces are seen from the ray's side.
+    let n = if hit.normal.dot(d) > 0.0 {
+        -hit.normal
+    } else {
+        hit.normal
+    };
+    let a = albedo(world, hit.material, p, &n);
+    let s = light.ambient + (1.0 - light.ambient) * n.dot(&light.sun).max(0.0);
+    [a[0] * s, a[1] * s, a[2] * s]
+}
+
 /// Render one row `v` into the given slices.
 fn render_row(
     world: &World,
@@ -59,18 +73,7 @@ fn render_row(
         let ray_cam = k.pixel_ray(u, v);
         let d = c2w.r * ray_cam;
         let (colour, z) = match world.intersect(&o, &d) {
-            Some(hit) => {
-                let p = o + d * hit.t;
-                // Faces are seen from the ray's side.
-                let n = if hit.normal.dot(&d) > 0.0 {
-                    -hit.normal
-                } else {
-                    hit.normal
-                };
-                let a = albedo(world, hit.material, &p, &n);
-                let shade = light.ambient + (1.0 - light.ambient) * n.dot(&light.sun).max(0.0);
-                ([a[0] * shade, a[1] * shade, a[2] * shade], hit.t)
-            }
+            Some(hit) => (shade(world, light, &hit, &(o + d * hit.t), &d), hit.t),
             None => (sky(&d), 0.0),
         };
         let i = u as usize;

@@ -1,7 +1,9 @@
-//! A DSM scored against a simulated scene's exact surface: at every cell centre the height of
+//! Maps scored against a simulated scene. A DSM against the exact surface: at every cell centre the height of
 //! the top surface (ray cast straight down), as an ellipsoidal height like the map's. Only the
 //! cells whose exact surface point falls inside at least one camera's image count (the
-//! survey's footprint; occlusion is ignored, so a wall's foot can count as seen).
+//! survey's footprint; occlusion is ignored, so a wall's foot can count as seen). An
+//! orthophoto against an orthographic render: every cell's colour straight from above, shaded
+//! as the camera renders are (the shading does not depend on the viewpoint), by PSNR.
 
 use crate::world::World;
 use geoff3d_core::utm::{from_utm, Utm, UtmZone};
@@ -39,10 +41,7 @@ pub fn dsm_accuracy(
     nodata: f32,
 ) -> DsmAccuracy {
     let frame = EnuFrame::new(origin);
-    let zone = UtmZone {
-        number: (grid.epsg % 100) as u8,
-        north: grid.epsg < 32700,
-    };
+    let zone = UtmZone::from_epsg(grid.epsg).expect("a UTM map");
     let world_to_cams: Vec<(Se3, Pinhole)> =
         cameras.iter().map(|(c, k)| (c.inverse(), *k)).collect();
     let seen = |p: &Vec3| {
@@ -86,4 +85,58 @@ pub fn dsm_accuracy(
         median_abs_error_m: geoff3d_core::stats::quantile_sorted(&abs, 0.5).unwrap_or(f64::NAN),
         p95_abs_error_m: geoff3d_core::stats::quantile_sorted(&abs, 0.95).unwrap_or(f64::NAN),
     }
+}
+
+/// The exact orthophoto of a grid: per cell centre, the colour of the top surface seen
+/// straight down (8-bit, as the renders), `None` where nothing is hit.
+pub fn orthographic_render(
+    world: &World,
+    origin: Geodetic,
+    grid: &GeoGrid,
+    width: usize,
+    height: usize,
+) -> Vec<Option<[u8; 3]>> {
+    let frame = EnuFrame::new(origin);
+    let zone = UtmZone::from_epsg(grid.epsg).expect("a UTM map");
+    let light = crate::render::Lighting::default();
+    let top = world.z_range()[1] + 1.0;
+    let down = Vec3::new(0.0, 0.0, -1.0);
+    (0..width * height)
+        .into_par_iter()
+        .map(|i| {
+            let utm = Utm {
+                zone,
+                easting: grid.west + ((i % width) as f64 + 0.5) * grid.cell,
+                northing: grid.north - ((i / width) as f64 + 0.5) * grid.cell,
+            };
+            let local = frame.geodetic_to_enu(&from_utm(&utm, origin.h));
+            let o = Vec3::new(local.x, local.y, top);
+            let hit = world.intersect(&o, &down)?;
+            let c = crate::render::shade(world, &light, &hit, &(o + down * hit.t), &down);
+            Some(c.map(crate::render::to_u8))
+        })
+        .collect()
+}
+
+/// PSNR (dB, peak 255) of an RGBA orthophoto against an orthographic render, over the cells
+/// both have (alpha > 0 and a surface hit), with the fraction of render cells covered.
+pub fn ortho_psnr(ortho: &[[u8; 4]], truth: &[Option<[u8; 3]>]) -> (f64, f64) {
+    let (mut se, mut n, mut hits) = (0f64, 0usize, 0usize);
+    for (o, t) in ortho.iter().zip(truth) {
+        let Some(t) = t else { continue };
+        hits += 1;
+        if o[3] == 0 {
+            continue;
+        }
+        for c in 0..3 {
+            let d = o[c] as f64 - t[c] as f64;
+            se += d * d;
+        }
+        n += 3;
+    }
+    let mse = se / n.max(1) as f64;
+    (
+        10.0 * (255.0 * 255.0 / mse).log10(),
+        n as f64 / 3.0 / hits.max(1) as f64,
+    )
 }

@@ -1,10 +1,14 @@
-//! `geoff3d export dsm RUN_DIR`: the maps of a finished run made again from its outputs
+//! `geoff3d export dsm|ortho RUN_DIR`: the maps of a finished run made again from its outputs
 //! (points.ply, cameras.json, report.json), e.g. at another resolution; and the map flags that
 //! `reconstruct` shares.
 
 use anyhow::{bail, Context, Result};
 use clap::{Args, Subcommand};
-use geoff3d_slrf::maps::{write_dsm, DsmReport, MapInputs, MapSettings, DEFAULT_MAX_HOLE_CELLS};
+use geoff3d_slrf::maps::grid::MapGrid;
+use geoff3d_slrf::maps::{
+    write_dsm, write_orthophoto_from_scene, DsmMap, DsmReport, MapInputs, MapSettings, OrthoReport,
+    DEFAULT_MAX_HOLE_CELLS,
+};
 use std::path::{Path, PathBuf};
 
 /// The maps' flags.
@@ -20,6 +24,10 @@ pub struct MapOptions {
     /// Enclosed DSM holes of up to this many cells are interpolated; larger ones stay nodata.
     #[arg(long, default_value_t = DEFAULT_MAX_HOLE_CELLS)]
     pub dsm_max_hole_cells: usize,
+    /// Orthophoto cell size in metres [default: the median ground sampling distance of the
+    /// working resolution, at most the DSM's cell].
+    #[arg(long, value_parser = positive_metres)]
+    pub ortho_resolution: Option<f64>,
 }
 
 impl MapOptions {
@@ -28,6 +36,7 @@ impl MapOptions {
         (!self.no_rasters).then_some(MapSettings {
             dsm_resolution: self.dsm_resolution,
             max_hole_cells: self.dsm_max_hole_cells,
+            ortho_resolution: self.ortho_resolution,
         })
     }
 }
@@ -43,6 +52,20 @@ fn positive_metres(s: &str) -> Result<f64, String> {
 pub enum ExportCommand {
     /// The digital surface model, RUN_DIR/dsm.tif (Cloud-Optimized GeoTIFF, UTM).
     Dsm(DsmArgs),
+    /// The true orthophoto, RUN_DIR/orthophoto.tif, on RUN_DIR/dsm.tif, from the scene's images.
+    Ortho(OrthoArgs),
+}
+
+#[derive(Args, Debug)]
+pub struct OrthoArgs {
+    /// Output directory of a finished `geoff3d reconstruct` with a dsm.tif.
+    pub run_dir: PathBuf,
+    /// Orthophoto cell size in metres [default: as `reconstruct`].
+    #[arg(long, value_parser = positive_metres)]
+    pub ortho_resolution: Option<f64>,
+    /// The scene directory [default: the one recorded in report.json].
+    #[arg(long)]
+    pub scene: Option<PathBuf>,
 }
 
 #[derive(Args, Debug)]
@@ -63,12 +86,145 @@ pub fn run(cmd: ExportCommand) -> Result<()> {
             let settings = MapSettings {
                 dsm_resolution: args.dsm_resolution,
                 max_hole_cells: args.dsm_max_hole_cells,
+                ..MapSettings::default()
             };
             let report = export_dsm(&args.run_dir, &settings)?;
             println!("{}", describe(&args.run_dir, &report));
             Ok(())
         }
+        ExportCommand::Ortho(args) => {
+            let report = export_ortho(&args)?;
+            println!("{}", describe_ortho(&args.run_dir, &report));
+            Ok(())
+        }
     }
+}
+
+/// One line on a written orthophoto.
+pub fn describe_ortho(dir: &Path, r: &OrthoReport) -> String {
+    format!(
+        "{}: {} × {} cells of {} m (EPSG:{}) from {} views, {} coloured ({} blended across \
+         views, {} hidden from every view), {} overviews, {:.1} MB",
+        dir.join(&r.file).display(),
+        r.width,
+        r.height,
+        r.resolution_m,
+        r.epsg,
+        r.views,
+        r.counts.cells_coloured,
+        r.counts.cells_blended,
+        r.counts.cells_all_hidden,
+        r.overviews,
+        r.bytes as f64 / 1e6
+    )
+}
+
+/// Make RUN_DIR/orthophoto.tif on RUN_DIR/dsm.tif and record it in report.json.
+pub fn export_ortho(args: &OrthoArgs) -> Result<OrthoReport> {
+    let dir = &args.run_dir;
+    let (mut report, report_path) = read_report(dir)?;
+    let cams = geoff3d_io::cameras_json::read_cameras_json(&dir.join("cameras.json"))?;
+    let Some(origin) = cams.frame.origin() else {
+        bail!(
+            "{}: the run's frame is local: no orthophoto",
+            dir.join("cameras.json").display()
+        );
+    };
+    let dsm_path = dir.join("dsm.tif");
+    if !dsm_path.exists() {
+        bail!(
+            "{}: no DSM; make it first with `geoff3d export dsm {}`",
+            dsm_path.display(),
+            dir.display()
+        );
+    }
+    let dsm_report: DsmReport = serde_json::from_value(report["outputs"]["dsm"].clone())
+        .with_context(|| {
+            format!(
+                "{}: no outputs.dsm record for dsm.tif",
+                report_path.display()
+            )
+        })?;
+    let (grid, raster) = geoff3d_io::cog::read_geotiff(&dsm_path)?;
+    let geoff3d_io::cog::Pixels::Float32 { values, .. } = raster.pixels else {
+        bail!("{}: not a Float32 DSM", dsm_path.display());
+    };
+    let zone = geoff3d_core::utm::UtmZone::from_epsg(grid.epsg).with_context(|| {
+        format!(
+            "{}: EPSG:{} is not a UTM zone",
+            dsm_path.display(),
+            grid.epsg
+        )
+    })?;
+    let dsm = DsmMap {
+        grid: MapGrid {
+            west: grid.west,
+            north: grid.north,
+            cell: grid.cell,
+            width: raster.width,
+            height: raster.height,
+        },
+        zone,
+        values,
+        report: dsm_report,
+    };
+    let scene_path = match &args.scene {
+        Some(p) => p.clone(),
+        None => PathBuf::from(report["extra"]["scene"]["path"].as_str().with_context(|| {
+            format!(
+                "{}: no scene path recorded; give --scene",
+                report_path.display()
+            )
+        })?),
+    };
+    let scene = geoff3d_io::load_scene(&scene_path)
+        .with_context(|| format!("loading the scene {}", scene_path.display()))?;
+    let named: Vec<_> = cams
+        .cameras
+        .iter()
+        .map(|c| (c.name.as_str(), c.pose(), c.pinhole()))
+        .collect();
+    let settings = MapSettings {
+        ortho_resolution: args.ortho_resolution,
+        ..MapSettings::default()
+    };
+    let mut notes = Vec::new();
+    let ortho =
+        write_orthophoto_from_scene(dir, &dsm, origin, &scene, &named, &settings, &mut notes);
+    for n in &notes {
+        eprintln!("note: {n}");
+    }
+    let Some(ortho) = ortho else {
+        bail!("no orthophoto written");
+    };
+    report["outputs"]["ortho"] = serde_json::to_value(&ortho)?;
+    record_file(&mut report, "orthophoto.tif");
+    write_report(&report_path, &report)?;
+    Ok(ortho)
+}
+
+fn read_report(dir: &Path) -> Result<(serde_json::Value, PathBuf)> {
+    let report_path = dir.join("report.json");
+    let report: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(&report_path)
+            .with_context(|| format!("{}: not a finished run", report_path.display()))?,
+    )
+    .with_context(|| format!("{}: not JSON", report_path.display()))?;
+    Ok((report, report_path))
+}
+
+fn record_file(report: &mut serde_json::Value, file: &str) {
+    if let Some(files) = report["outputs"]["files"].as_array_mut() {
+        if !files.iter().any(|f| f == file) {
+            files.push(file.into());
+        }
+    }
+}
+
+fn write_report(path: &Path, report: &serde_json::Value) -> Result<()> {
+    let text = serde_json::to_string_pretty(report)? + "\n";
+    geoff3d_io::atomic::write_atomic(path, text.as_bytes())?;
+    Ok(())
 }
 
 /// One line on a written DSM.
@@ -100,12 +256,7 @@ pub fn export_dsm(dir: &Path, settings: &MapSettings) -> Result<DsmReport> {
             dir.join("cameras.json").display()
         );
     };
-    let report_path = dir.join("report.json");
-    let mut report: serde_json::Value = serde_json::from_str(
-        &std::fs::read_to_string(&report_path)
-            .with_context(|| format!("{}: not a finished run", report_path.display()))?,
-    )
-    .with_context(|| format!("{}: not JSON", report_path.display()))?;
+    let (mut report, report_path) = read_report(dir)?;
     let voxel = report["voxel_m"].as_f64().with_context(|| {
         format!(
             "{}: no voxel_m (not a geoff3d run report)",
@@ -129,15 +280,9 @@ pub fn export_dsm(dir: &Path, settings: &MapSettings) -> Result<DsmReport> {
         voxel,
         heights: &heights,
     };
-    let dsm = write_dsm(dir, &inputs, settings)?;
+    let dsm = write_dsm(dir, &inputs, settings)?.report;
     report["outputs"]["dsm"] = serde_json::to_value(&dsm)?;
-    let files = report["outputs"]["files"].as_array_mut();
-    if let Some(files) = files {
-        if !files.iter().any(|f| f == "dsm.tif") {
-            files.push("dsm.tif".into());
-        }
-    }
-    let text = serde_json::to_string_pretty(&report)? + "\n";
-    geoff3d_io::atomic::write_atomic(&report_path, text.as_bytes())?;
+    record_file(&mut report, "dsm.tif");
+    write_report(&report_path, &report)?;
     Ok(dsm)
 }

@@ -1,5 +1,6 @@
-//! The maps of a georeferenced run: the DSM (`dsm.tif`), as a Cloud-Optimized GeoTIFF in the
-//! survey's UTM zone (the zone of `points.laz`).
+//! The maps of a georeferenced run: the DSM (`dsm.tif`) and the true orthophoto
+//! (`orthophoto.tif`, [`ortho`]), as Cloud-Optimized GeoTIFFs in the survey's UTM zone (the
+//! zone of `points.laz`).
 //!
 //! The cloud is converted to UTM point by point (f64), so the grid is the map's own, not the
 //! local ENU frame turned by the meridian convergence. The default resolution is twice the
@@ -11,6 +12,8 @@ pub mod dsm;
 pub mod grid;
 pub mod gsd;
 pub mod holes;
+pub mod local_frame;
+pub mod ortho;
 
 use crate::error::SlrfError;
 use geoff3d_core::utm::UtmZone;
@@ -32,6 +35,9 @@ pub struct MapSettings {
     /// DSM cell size in metres; `None`: twice the median GSD.
     pub dsm_resolution: Option<f64>,
     pub max_hole_cells: usize,
+    /// Orthophoto cell size in metres; `None`: the median GSD (at most the DSM's cell).
+    #[serde(default)]
+    pub ortho_resolution: Option<f64>,
 }
 
 impl Default for MapSettings {
@@ -39,6 +45,7 @@ impl Default for MapSettings {
         Self {
             dsm_resolution: None,
             max_hole_cells: DEFAULT_MAX_HOLE_CELLS,
+            ortho_resolution: None,
         }
     }
 }
@@ -134,12 +141,34 @@ pub fn dsm_resolution(
     Ok((cell, gsd))
 }
 
+/// A DSM as written, kept in memory for the orthophoto.
+pub struct DsmMap {
+    pub grid: MapGrid,
+    pub zone: UtmZone,
+    pub values: Vec<f32>,
+    pub report: DsmReport,
+}
+
+/// What `orthophoto.tif` holds.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct OrthoReport {
+    pub file: String,
+    pub epsg: u32,
+    pub resolution_m: f64,
+    pub width: usize,
+    pub height: usize,
+    pub views: usize,
+    pub counts: ortho::OrthoCounts,
+    pub overviews: usize,
+    pub bytes: u64,
+}
+
 /// Write `dsm.tif` into `out_dir`.
 pub fn write_dsm(
     out_dir: &Path,
     inputs: &MapInputs,
     settings: &MapSettings,
-) -> Result<DsmReport, SlrfError> {
+) -> Result<DsmMap, SlrfError> {
     if inputs.cloud.is_empty() {
         return Err(SlrfError::Run("the fused cloud is empty: no DSM".into()));
     }
@@ -163,12 +192,12 @@ pub fn write_dsm(
             width: grid.width,
             height: grid.height,
             pixels: Pixels::Float32 {
-                values,
+                values: values.clone(),
                 nodata: dsm::NODATA,
             },
         },
     )?;
-    Ok(DsmReport {
+    let report = DsmReport {
         file: file.into(),
         epsg: zone.epsg(),
         resolution_m: cell,
@@ -183,5 +212,163 @@ pub fn write_dsm(
         overviews: summary.levels.len() - 1,
         bytes: summary.bytes,
         heights: inputs.heights.to_string(),
+    };
+    Ok(DsmMap {
+        grid,
+        zone,
+        values,
+        report,
     })
+}
+
+/// The orthophoto's cell: the user's, else the median GSD rounded up to the millimetre (the
+/// images' own detail), never coarser than the DSM's.
+fn ortho_resolution(dsm: &DsmMap, settings: &MapSettings) -> Result<f64, SlrfError> {
+    match settings.ortho_resolution {
+        Some(r) if r.is_finite() && r > 0.0 => Ok(r),
+        Some(r) => Err(SlrfError::Setting(format!(
+            "orthophoto resolution {r} m must be a positive number of metres"
+        ))),
+        None => Ok(dsm
+            .report
+            .gsd_m
+            .map_or(dsm.grid.cell / 2.0, |g| (g * 1000.0).ceil() / 1000.0)
+            .min(dsm.grid.cell)),
+    }
+}
+
+/// Write `orthophoto.tif` into `out_dir`: the true orthophoto on `dsm` from `views`.
+pub fn write_orthophoto(
+    out_dir: &Path,
+    dsm: &DsmMap,
+    origin: Geodetic,
+    views: &[ortho::OrthoView],
+    settings: &MapSettings,
+) -> Result<OrthoReport, SlrfError> {
+    let cell = ortho_resolution(dsm, settings)?;
+    let extent = |cells: usize| ((cells as f64 * dsm.grid.cell / cell).ceil() as usize).max(1);
+    let grid = MapGrid {
+        cell,
+        width: extent(dsm.grid.width),
+        height: extent(dsm.grid.height),
+        ..dsm.grid
+    };
+    if grid.width.saturating_mul(grid.height) > grid::MAX_CELLS {
+        return Err(SlrfError::Setting(format!(
+            "a {} × {} orthophoto at {cell} m is more than {} cells: choose a coarser \
+             --ortho-resolution",
+            grid.width,
+            grid.height,
+            grid::MAX_CELLS
+        )));
+    }
+    let frame = local_frame::LocalFrame::new(&grid, dsm.zone, origin);
+    let surface = ortho::DsmSurface {
+        grid: &dsm.grid,
+        values: &dsm.values,
+        nodata: dsm::NODATA,
+    };
+    let (pixels, counts) = ortho::true_orthophoto(&grid, &frame, &surface, views);
+    let file = "orthophoto.tif";
+    let summary = write_cog(
+        &out_dir.join(file),
+        &GeoGrid {
+            epsg: dsm.zone.epsg(),
+            west: grid.west,
+            north: grid.north,
+            cell,
+        },
+        Raster {
+            width: grid.width,
+            height: grid.height,
+            pixels: Pixels::Rgba8 { pixels },
+        },
+    )?;
+    Ok(OrthoReport {
+        file: file.into(),
+        epsg: dsm.zone.epsg(),
+        resolution_m: cell,
+        width: grid.width,
+        height: grid.height,
+        views: views.len(),
+        counts,
+        overviews: summary.levels.len() - 1,
+        bytes: summary.bytes,
+    })
+}
+
+/// Images held in memory for the orthophoto beyond this are refused (a note says so): the
+/// orthophoto samples every view at its working resolution.
+pub const MAX_ORTHO_IMAGE_BYTES: u64 = 8 << 30;
+
+/// The orthophoto of a run whose views are images of `scene`, with the cameras by view name:
+/// loads the images at the cameras' (working) resolution, skips those that cannot be read and
+/// says so in `notes`; an orthophoto that cannot be made is a note too.
+pub fn write_orthophoto_from_scene(
+    out_dir: &Path,
+    dsm: &DsmMap,
+    origin: Geodetic,
+    scene: &geoff3d_io::Scene,
+    cameras: &[(&str, Se3, Pinhole)],
+    settings: &MapSettings,
+    notes: &mut Vec<String>,
+) -> Option<OrthoReport> {
+    use rayon::prelude::*;
+    let bytes: u64 = cameras
+        .iter()
+        .map(|(_, _, k)| 3 * k.width as u64 * k.height as u64)
+        .sum();
+    if bytes > MAX_ORTHO_IMAGE_BYTES {
+        notes.push(format!(
+            "orthophoto.tif not written: its {} images need {:.1} GB in memory (limit {:.0} GB); \
+             lower --max-side",
+            cameras.len(),
+            bytes as f64 / 1e9,
+            MAX_ORTHO_IMAGE_BYTES as f64 / 1e9
+        ));
+        return None;
+    }
+    let loaded: Vec<Result<geoff3d_core::predictor::RgbImage, String>> = cameras
+        .par_iter()
+        .map(|(name, _, k)| {
+            let view = scene
+                .view_by_name(name)
+                .ok_or_else(|| format!("{name}: not in the scene"))?;
+            let path = view
+                .image_path
+                .as_ref()
+                .ok_or_else(|| format!("{name}: no image file"))?;
+            geoff3d_io::rgb::read_rgb_at(path, k.width, k.height).map_err(|e| e.to_string())
+        })
+        .collect();
+    let mut views = Vec::with_capacity(cameras.len());
+    let mut unread = Vec::new();
+    for ((_, c2w, k), image) in cameras.iter().zip(&loaded) {
+        match image {
+            Ok(image) => views.push(ortho::OrthoView {
+                c2w: *c2w,
+                k: *k,
+                image,
+            }),
+            Err(e) => unread.push(e.clone()),
+        }
+    }
+    if !unread.is_empty() {
+        notes.push(format!(
+            "orthophoto: {} views left out, their images could not be read: {}",
+            unread.len(),
+            unread.join("; ")
+        ));
+    }
+    if views.is_empty() {
+        notes.push("orthophoto.tif not written: no image could be read".into());
+        return None;
+    }
+    match write_orthophoto(out_dir, dsm, origin, &views, settings) {
+        Ok(r) => Some(r),
+        Err(e) => {
+            notes.push(format!("orthophoto.tif not written: {e}"));
+            None
+        }
+    }
 }

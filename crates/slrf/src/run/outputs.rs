@@ -23,6 +23,9 @@ pub struct Written {
     /// `dsm.tif`, when written.
     #[serde(default)]
     pub dsm: Option<crate::maps::DsmReport>,
+    /// `orthophoto.tif`, when written.
+    #[serde(default)]
+    pub ortho: Option<crate::maps::OrthoReport>,
 }
 
 /// The points at `keep` (sorted indices) with their attributes.
@@ -186,10 +189,9 @@ pub fn write_outputs(
             files.push("sparse/0".into());
         }
     }
-    let dsm = write_maps(req, &cams, cloud, voxel, notes);
-    if let Some(d) = &dsm {
-        files.push(d.file.clone());
-    }
+    let (dsm, ortho) = write_maps(req, &cams, cloud, voxel, notes);
+    files.extend(dsm.iter().map(|d| d.file.clone()));
+    files.extend(ortho.iter().map(|o| o.file.clone()));
     let plan_path = out.join("plan.json");
     let text = serde_json::to_string_pretty(req.plan).expect("plan serialises") + "\n";
     geoff3d_io::atomic::write_atomic(&plan_path, text.as_bytes())?;
@@ -200,6 +202,7 @@ pub fn write_outputs(
         laz_epsg,
         colmap_points,
         dsm,
+        ortho,
     })
 }
 
@@ -212,11 +215,16 @@ fn write_maps(
     cloud: &PointCloud,
     voxel: f64,
     notes: &mut Vec<String>,
-) -> Option<crate::maps::DsmReport> {
-    let settings = req.settings.maps?;
+) -> (
+    Option<crate::maps::DsmReport>,
+    Option<crate::maps::OrthoReport>,
+) {
+    let Some(settings) = req.settings.maps else {
+        return (None, None);
+    };
     let Some(origin) = req.scene.frame.origin() else {
-        notes.push("dsm.tif not written: the scene frame is local (no geodetic origin)".into());
-        return None;
+        notes.push("maps not written: the scene frame is local (no geodetic origin)".into());
+        return (None, None);
     };
     let cameras: Vec<(Se3, Pinhole)> = cams.iter().map(|(_, p, k, _)| (*p, *k)).collect();
     let heights = crate::maps::height_reference(
@@ -233,11 +241,19 @@ fn write_maps(
         voxel,
         heights: &heights,
     };
-    match crate::maps::write_dsm(req.out, &inputs, &settings) {
-        Ok(report) => Some(report),
+    let dsm = match crate::maps::write_dsm(req.out, &inputs, &settings) {
+        Ok(d) => d,
         Err(e) => {
             notes.push(format!("dsm.tif not written: {e}"));
-            None
+            return (None, None);
         }
-    }
+    };
+    let named: Vec<(&str, Se3, Pinhole)> = cams
+        .iter()
+        .map(|(n, p, k, _)| (n.as_str(), *p, *k))
+        .collect();
+    let ortho = crate::maps::write_orthophoto_from_scene(
+        req.out, &dsm, origin, req.scene, &named, &settings, notes,
+    );
+    (Some(dsm.report), ortho)
 }
