@@ -67,12 +67,12 @@ impl LocalFrame {
         lerp(&self.base) + lerp(&self.normal) * h
     }
 
-    /// Cell coordinates per ENU metre near (x, y): the inverse of the local 2 × 2 Jacobian of
-    /// (cell x, cell y) → (east, north), as rows.
-    pub fn cells_per_metre(&self, x: f64, y: f64) -> [[f64; 2]; 2] {
-        let p = self.at(x, y, 0.0);
-        let dx = self.at(x + 1.0, y, 0.0) - p;
-        let dy = self.at(x, y + 1.0, 0.0) - p;
+    /// Cell coordinates per ENU metre near (x, y) at height h: the inverse of the local 2 × 2
+    /// Jacobian of (cell x, cell y) → (east, north), as rows.
+    pub fn cells_per_metre(&self, x: f64, y: f64, h: f64) -> [[f64; 2]; 2] {
+        let p = self.at(x, y, h);
+        let dx = self.at(x + 1.0, y, h) - p;
+        let dy = self.at(x, y + 1.0, h) - p;
         let det = dx.x * dy.y - dy.x * dx.y;
         [[dy.y / det, -dy.x / det], [-dx.y / det, dx.x / det]]
     }
@@ -115,7 +115,7 @@ mod tests {
             let got = lf.at(x, y, h);
             assert!((got - exact).norm() < 1e-6, "{x} {y}: {got} vs {exact}");
             // One cell east is one cell size along the grid's easting axis in ENU.
-            let m = lf.cells_per_metre(x, y);
+            let m = lf.cells_per_metre(x, y, h);
             let step = lf.at(x + 1.0, y, h) - got;
             let back = [
                 m[0][0] * step.x + m[0][1] * step.y,

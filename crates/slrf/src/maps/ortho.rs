@@ -229,7 +229,7 @@ fn colour_cell(
         return [0; 4];
     }
     seen.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)));
-    let to_cells = frame.cells_per_metre(cell.x, cell.y);
+    let to_cells = frame.cells_per_metre(cell.x, cell.y, cell.h);
     let mut best: Option<f64> = None;
     let (mut sum, mut weights, mut used) = ([0f64; 3], 0f64, 0usize);
     for &(cosine, i, u, v) in &seen {
