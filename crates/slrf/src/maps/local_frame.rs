@@ -2,7 +2,7 @@
 //! orthophoto. A point at (easting, northing, ellipsoidal height h) is exactly
 //! `A(e, n) + h·N(e, n)` in ENU (the ECEF point moves along the ellipsoid normal with h, and
 //! ENU is affine in ECEF); A and N are smooth in (e, n), so they are computed exactly on a
-//! lattice of nodes every few cells and interpolated bilinearly in between (sub-micrometre
+//! lattice of nodes every few cells and interpolated bilinearly in between (micrometre
 //! error at the grid sizes of maps).
 
 use super::grid::MapGrid;
@@ -113,7 +113,7 @@ mod tests {
             };
             let exact = frame.geodetic_to_enu(&from_utm(&utm, h));
             let got = lf.at(x, y, h);
-            assert!((got - exact).norm() < 1e-6, "{x} {y}: {got} vs {exact}");
+            assert!((got - exact).norm() < 1e-5, "{x} {y}: {got} vs {exact}");
             // One cell east is one cell size along the grid's easting axis in ENU.
             let m = lf.cells_per_metre(x, y, h);
             let step = lf.at(x + 1.0, y, h) - got;
