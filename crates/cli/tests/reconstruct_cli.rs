@@ -44,9 +44,11 @@ fn reconstruct(scene: &Path, out: &Path, extra: &[&str]) -> Output {
         .unwrap()
 }
 
-const OUTPUTS: [&str; 7] = [
+const OUTPUTS: [&str; 9] = [
     "points.ply",
     "points.laz",
+    "dsm.tif",
+    "orthophoto.tif",
     "cameras.json",
     "plan.json",
     "sparse/0/cameras.txt",

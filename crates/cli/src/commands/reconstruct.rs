@@ -379,6 +379,15 @@ pub fn summary(r: &RunReport, out: &Path) -> String {
             f.error.as_deref().unwrap_or("")
         ));
     }
+    for n in &r.notes {
+        s.push_str(&format!("\nnote: {n}"));
+    }
+    if let Some(d) = &r.outputs.dsm {
+        s.push_str(&format!("\n{}", super::export::describe(out, d)));
+    }
+    if let Some(o) = &r.outputs.ortho {
+        s.push_str(&format!("\n{}", super::export::describe_ortho(out, o)));
+    }
     s.push_str(&format!(
         "\nwrote {} into {}\n",
         r.outputs.files.join(", "),
