@@ -133,9 +133,8 @@ pub fn write_outputs(
     store: &ChunkStore,
     transforms: &[Sim3],
     cloud: &PointCloud,
-    voxel: f64,
     notes: &mut Vec<String>,
-) -> Result<Written, SlrfError> {
+) -> Result<(Written, Vec<FinalCamera>), SlrfError> {
     let out = req.out;
     let mut files = Vec::new();
     // The PLY (mostly encoding and disk bandwidth) is written on its own thread while the
@@ -189,29 +188,30 @@ pub fn write_outputs(
             files.push("sparse/0".into());
         }
     }
-    let (dsm, ortho) = write_maps(req, &cams, cloud, voxel, notes);
-    files.extend(dsm.iter().map(|d| d.file.clone()));
-    files.extend(ortho.iter().map(|o| o.file.clone()));
     let plan_path = out.join("plan.json");
     let text = serde_json::to_string_pretty(req.plan).expect("plan serialises") + "\n";
     geoff3d_io::atomic::write_atomic(&plan_path, text.as_bytes())?;
     files.push("plan.json".into());
-    Ok(Written {
+    let written = Written {
         files,
         cameras: cams.len(),
         laz_epsg,
         colmap_points,
-        dsm,
-        ortho,
-    })
+        dsm: None,
+        ortho: None,
+    };
+    Ok((written, cams))
 }
+
+/// A written camera: view name, camera-to-world pose, intrinsics, the chunk it is core in.
+pub type FinalCamera = (String, Se3, Pinhole, usize);
 
 /// The maps of a georeferenced run with maps enabled. A map that cannot be made is a note,
 /// not a failed run: the cloud and cameras are already on disk, and `geoff3d export` can make
 /// it again with other settings.
-fn write_maps(
+pub fn write_maps(
     req: &RunRequest,
-    cams: &[(String, Se3, Pinhole, usize)],
+    cams: &[FinalCamera],
     cloud: &PointCloud,
     voxel: f64,
     notes: &mut Vec<String>,

@@ -27,6 +27,9 @@ pub struct Timings {
     pub alignment: f64,
     pub fusion: f64,
     pub export: f64,
+    /// DSM and orthophoto.
+    #[serde(default)]
+    pub maps: f64,
     /// Everything inside `reconstruct`.
     pub run_total: f64,
 }
