@@ -232,8 +232,19 @@ pub fn write_las_utm(path: &Path, cloud_local: &PointCloud, origin: Geodetic) ->
     let zone = UtmZone::for_position(origin.lat, origin.lon);
     // A non-finite ENU point stays non-finite through the conversion; the core refuses it.
     let utm = enu_to_utm(&cloud_local.points, origin, zone);
-    write_las_with_crs(path, &utm, cloud_local.colors.as_deref(), Some(&zone.wkt()))?;
+    write_las_utm_points(path, &utm, cloud_local.colors.as_deref(), zone)?;
     Ok(zone)
+}
+
+/// Write points already in `zone` (easting, northing, height; [`enu_to_utm`]) as LAS/LAZ with
+/// the zone's CRS, as [`write_las_utm`] does.
+pub fn write_las_utm_points(
+    path: &Path,
+    utm: &[[f64; 3]],
+    colors: Option<&[[u8; 3]]>,
+    zone: UtmZone,
+) -> Result<()> {
+    write_las_with_crs(path, utm, colors, Some(&zone.wkt()))
 }
 
 /// Local ENU about `origin` to (easting, northing, ellipsoidal height) in `zone`, in parallel.

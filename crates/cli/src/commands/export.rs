@@ -275,12 +275,13 @@ pub fn export_dsm(dir: &Path, settings: &MapSettings) -> Result<DsmReport> {
         .collect();
     let inputs = MapInputs {
         cloud: &cloud,
+        utm: None,
         cameras: &cameras,
         origin,
         voxel,
         heights: &heights,
     };
-    let dsm = write_dsm(dir, &inputs, settings)?.report;
+    let dsm = write_dsm(dir, inputs, settings)?.report;
     report["outputs"]["dsm"] = serde_json::to_value(&dsm)?;
     record_file(&mut report, "dsm.tif");
     write_report(&report_path, &report)?;

@@ -54,6 +54,9 @@ impl Default for MapSettings {
 /// cameras (working resolution).
 pub struct MapInputs<'a> {
     pub cloud: &'a PointCloud,
+    /// The cloud already in the origin's UTM zone (as written to points.laz), if at hand;
+    /// dropped once the DSM is made.
+    pub utm: Option<Vec<[f64; 3]>>,
     pub cameras: &'a [(Se3, Pinhole)],
     pub origin: Geodetic,
     /// The fusion voxel (m).
@@ -119,7 +122,16 @@ pub fn dsm_resolution(
     inputs: &MapInputs,
     settings: &MapSettings,
 ) -> Result<(f64, Option<f64>), SlrfError> {
-    let z: Vec<f64> = inputs.cloud.points.iter().map(|p| p[2]).collect();
+    // The median of an even subsample (at most ~1M points): the ground plane for the GSD
+    // needs no more, and sorting a whole 100M-point cloud would cost seconds.
+    let stride = (inputs.cloud.len() / (1 << 20)).max(1);
+    let z: Vec<f64> = inputs
+        .cloud
+        .points
+        .iter()
+        .step_by(stride)
+        .map(|p| p[2])
+        .collect();
     let ground = geoff3d_core::stats::median(&z);
     let gsd = ground.and_then(|g| gsd::median_gsd(inputs.cameras, g));
     let cell = match (settings.dsm_resolution, gsd) {
@@ -166,15 +178,18 @@ pub struct OrthoReport {
 /// Write `dsm.tif` into `out_dir`.
 pub fn write_dsm(
     out_dir: &Path,
-    inputs: &MapInputs,
+    inputs: MapInputs,
     settings: &MapSettings,
 ) -> Result<DsmMap, SlrfError> {
     if inputs.cloud.is_empty() {
         return Err(SlrfError::Run("the fused cloud is empty: no DSM".into()));
     }
-    let (cell, gsd) = dsm_resolution(inputs, settings)?;
+    let (cell, gsd) = dsm_resolution(&inputs, settings)?;
     let zone = UtmZone::for_position(inputs.origin.lat, inputs.origin.lon);
-    let utm = geoff3d_io::las::enu_to_utm(&inputs.cloud.points, inputs.origin, zone);
+    let utm = match inputs.utm {
+        Some(utm) if utm.len() == inputs.cloud.len() => utm,
+        _ => geoff3d_io::las::enu_to_utm(&inputs.cloud.points, inputs.origin, zone),
+    };
     let grid = MapGrid::covering(&utm, cell)?;
     let (values, fill) = dsm::surface(&utm, &grid, settings.max_hole_cells);
     let cells_with_points =

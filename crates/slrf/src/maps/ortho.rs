@@ -6,7 +6,8 @@
 //! Per cell: the DSM point in the run's ENU frame; the views whose image it falls in, most
 //! nadir first; for each, a march along the ray to the camera over the DSM (hidden where the
 //! DSM stands above the ray by more than one DSM cell). The first unhidden view sets the best
-//! nadir cosine c; every unhidden view within `BLEND_COSINE` of c is blended with a weight
+//! nadir cosine c; the unhidden views within `BLEND_COSINE` of c (at most `MAX_BLENDED`) are
+//! blended with a weight
 //! that falls linearly to zero at c − BLEND_COSINE and towards its image border. Where every
 //! view that sees the point has it hidden, the most nadir one is used (counted in the
 //! report); a cell with no DSM height, or in no image, is transparent.
@@ -19,10 +20,12 @@ use rayon::prelude::*;
 
 /// Views whose nadir cosine is within this of the best unhidden view's are blended.
 pub const BLEND_COSINE: f64 = 0.05;
+/// At most this many views are blended into a cell (the most nadir unhidden ones).
+pub const MAX_BLENDED: usize = 3;
 /// The blend weight falls to zero over this fraction of the image's shorter side at its border.
 const BORDER_FEATHER: f64 = 0.1;
 /// Bucket edge (in ortho cells) of the index of view footprints.
-const BUCKET: usize = 64;
+const BUCKET: usize = 32;
 
 /// One view: pose (local ENU, camera to world), intrinsics and its image at those intrinsics'
 /// size.
@@ -60,6 +63,18 @@ impl DsmSurface<'_> {
     }
 }
 
+/// What every cell's colouring reads.
+struct Context<'a> {
+    frame: &'a LocalFrame,
+    dsm: &'a DsmSurface<'a>,
+    blocks: BlockMaxima,
+    /// DSM cells per orthophoto cell (≤ 1).
+    dsm_per_cell: f64,
+    /// The DSM's highest height.
+    top: f64,
+    views: Vec<Prepared<'a>>,
+}
+
 struct Prepared<'a> {
     view: &'a OrthoView<'a>,
     w2c: Se3,
@@ -89,6 +104,14 @@ pub fn true_orthophoto(
         .filter(|v| **v != dsm.nodata && v.is_finite())
         .fold(f64::NEG_INFINITY, |m, &v| m.max(v as f64));
     let buckets = footprint_buckets(grid, frame, dsm, &prepared);
+    let ctx = Context {
+        frame,
+        dsm,
+        blocks: BlockMaxima::new(dsm),
+        dsm_per_cell,
+        top,
+        views: prepared,
+    };
     let across = grid.width.div_ceil(BUCKET);
     let rows: Vec<(Vec<[u8; 4]>, OrthoCounts)> = (0..grid.height)
         .into_par_iter()
@@ -109,16 +132,7 @@ pub fn true_orthophoto(
                         y: y as f64 + 0.5,
                         h,
                     };
-                    colour_cell(
-                        &cell,
-                        frame,
-                        dsm,
-                        dsm_per_cell,
-                        top,
-                        &prepared,
-                        candidates,
-                        &mut counts,
-                    )
+                    colour_cell(&ctx, &cell, candidates, &mut counts)
                 })
                 .collect();
             (row, counts)
@@ -200,17 +214,13 @@ fn may_see(v: &Prepared, corners: &[Vec3]) -> bool {
     hi[0] >= 0.0 && hi[1] >= 0.0 && lo[0] < w && lo[1] < h
 }
 
-#[allow(clippy::too_many_arguments)]
 fn colour_cell(
+    ctx: &Context,
     cell: &Cell,
-    frame: &LocalFrame,
-    dsm: &DsmSurface,
-    dsm_per_cell: f64,
-    top: f64,
-    views: &[Prepared],
     candidates: &[usize],
     counts: &mut OrthoCounts,
 ) -> [u8; 4] {
+    let (frame, views) = (ctx.frame, &ctx.views);
     let p = frame.at(cell.x, cell.y, cell.h);
     // In-image views with their nadir cosine and image position, most nadir first.
     let mut seen: Vec<(f64, usize, f64, f64)> = candidates
@@ -236,15 +246,7 @@ fn colour_cell(
         if best.is_some_and(|b| cosine < b - BLEND_COSINE) {
             break;
         }
-        if hidden(
-            &p,
-            cell,
-            &views[i].centre,
-            dsm,
-            dsm_per_cell,
-            top,
-            &to_cells,
-        ) {
+        if hidden(ctx, &p, cell, &views[i].centre, &to_cells) {
             continue;
         }
         let b = *best.get_or_insert(cosine);
@@ -279,17 +281,48 @@ fn colour_cell(
     [px(0), px(1), px(2), 255]
 }
 
+/// DSM cells per side of a block of [`BlockMaxima`].
+const BLOCK: usize = 16;
+
+/// The highest DSM height of every block of BLOCK × BLOCK DSM cells, so a ray that passes
+/// above a block's highest cell skips the block instead of visiting its cells.
+pub struct BlockMaxima {
+    across: usize,
+    down: usize,
+    max: Vec<f64>,
+}
+
+impl BlockMaxima {
+    pub fn new(dsm: &DsmSurface) -> Self {
+        let g = dsm.grid;
+        let (across, down) = (g.width.div_ceil(BLOCK), g.height.div_ceil(BLOCK));
+        let mut max = vec![f64::NEG_INFINITY; across * down];
+        for y in 0..g.height {
+            for x in 0..g.width {
+                let v = dsm.values[y * g.width + x];
+                if v != dsm.nodata && v.is_finite() {
+                    let b = &mut max[(y / BLOCK) * across + x / BLOCK];
+                    *b = b.max(v as f64);
+                }
+            }
+        }
+        BlockMaxima { across, down, max }
+    }
+
+    fn at(&self, bx: i64, by: i64) -> f64 {
+        if bx < 0 || by < 0 || bx as usize >= self.across || by as usize >= self.down {
+            return f64::NEG_INFINITY;
+        }
+        self.max[by as usize * self.across + bx as usize]
+    }
+}
+
 /// Whether the DSM stands above the segment from `p` to the camera `c` by more than one DSM
-/// cell, marching in steps of half a DSM cell and skipping the point's own neighbourhood.
-fn hidden(
-    p: &Vec3,
-    cell: &Cell,
-    c: &Vec3,
-    dsm: &DsmSurface,
-    dsm_per_cell: f64,
-    top: f64,
-    to_cells: &[[f64; 2]; 2],
-) -> bool {
+/// cell: a march one DSM cell at a time from two cells away (the point's own neighbourhood
+/// is its surface), skipping the blocks whose highest cell is below the ray, until the ray is
+/// above the whole DSM or at the camera.
+fn hidden(ctx: &Context, p: &Vec3, cell: &Cell, c: &Vec3, to_cells: &[[f64; 2]; 2]) -> bool {
+    let (dsm, blocks, dsm_per_cell, top) = (ctx.dsm, &ctx.blocks, ctx.dsm_per_cell, ctx.top);
     let d = c - p;
     let horizontal = (d.x * d.x + d.y * d.y).sqrt();
     let dsm_cell = dsm.grid.cell;
@@ -297,29 +330,43 @@ fn hidden(
         return false;
     }
     let tolerance = dsm_cell;
-    let rise_per_metre = d.z / horizontal;
-    let step = 0.5 * dsm_cell;
+    let rise = d.z / horizontal;
+    // DSM cell coordinates of the point, and their change per horizontal metre towards c.
+    let q0 = [cell.x * dsm_per_cell, cell.y * dsm_per_cell];
+    let (ux, uy) = (d.x / horizontal, d.y / horizontal);
+    let v = [
+        dsm_per_cell * (to_cells[0][0] * ux + to_cells[0][1] * uy),
+        dsm_per_cell * (to_cells[1][0] * ux + to_cells[1][1] * uy),
+    ];
     let mut s = 2.0 * dsm_cell;
     while s < horizontal {
-        let ray_h = cell.h + rise_per_metre * s;
+        let ray_h = cell.h + rise * s;
         if ray_h > top + tolerance {
             return false;
         }
-        let (dx, dy) = (d.x / horizontal * s, d.y / horizontal * s);
-        // ENU offset → ortho cells → DSM cells.
-        let ox = cell.x + to_cells[0][0] * dx + to_cells[0][1] * dy;
-        let oy = cell.y + to_cells[1][0] * dx + to_cells[1][1] * dy;
-        let (qx, qy) = (
-            (ox * dsm_per_cell).floor() as i64,
-            (oy * dsm_per_cell).floor() as i64,
-        );
+        let q = [q0[0] + v[0] * s, q0[1] + v[1] * s];
+        let (bx, by) = ((q[0] / BLOCK as f64).floor(), (q[1] / BLOCK as f64).floor());
+        if rise >= 0.0 && ray_h > blocks.at(bx as i64, by as i64) + tolerance {
+            // Rising, the ray stays above this block to its exit: jump there.
+            let exit = |axis: usize, b: f64| {
+                if v[axis] > 0.0 {
+                    ((b + 1.0) * BLOCK as f64 - q[axis]) / v[axis]
+                } else if v[axis] < 0.0 {
+                    (b * BLOCK as f64 - q[axis]) / v[axis]
+                } else {
+                    f64::INFINITY
+                }
+            };
+            s += exit(0, bx).min(exit(1, by)).max(0.0) + 1e-6 * dsm_cell;
+            continue;
+        }
         if dsm
-            .height_at_cell(qx, qy)
+            .height_at_cell(q[0].floor() as i64, q[1].floor() as i64)
             .is_some_and(|z| z > ray_h + tolerance)
         {
             return true;
         }
-        s += step;
+        s += dsm_cell;
     }
     false
 }

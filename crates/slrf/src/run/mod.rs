@@ -622,7 +622,7 @@ pub fn reconstruct(
 
     progress(&Progress::Stage("export"));
     let t0 = Instant::now();
-    let (mut written, cams) = outputs::write_outputs(
+    let (mut written, cams, utm) = outputs::write_outputs(
         req,
         &inferred.outcomes,
         &store,
@@ -636,9 +636,11 @@ pub fn reconstruct(
         progress(&Progress::Stage("maps"));
     }
     let t0 = Instant::now();
-    (written.dsm, written.ortho) = outputs::write_maps(req, &cams, &cloud, voxel, &mut notes);
+    (written.dsm, written.ortho) = outputs::write_maps(req, &cams, &cloud, utm, voxel, &mut notes);
     let map_files = written.dsm.iter().map(|d| d.file.clone());
-    written.files.extend(map_files.chain(written.ortho.iter().map(|o| o.file.clone())));
+    written
+        .files
+        .extend(map_files.chain(written.ortho.iter().map(|o| o.file.clone())));
     timings.maps = t0.elapsed().as_secs_f64();
     timings.run_total = t_all.elapsed().as_secs_f64();
 

@@ -6,6 +6,7 @@ use super::store::ChunkStore;
 use super::RunRequest;
 use crate::error::SlrfError;
 use geoff3d_core::rng::{choose_sorted, rng_for, Stage};
+use geoff3d_core::utm::UtmZone;
 use geoff3d_core::{Pinhole, Se3, Sim3};
 use geoff3d_io::cameras_json::{write_cameras_json, CameraRecord, CamerasJson};
 use geoff3d_io::colmap::{write_colmap_text, ColmapCamera, ColmapImage, ColmapModel, ColmapPoint};
@@ -134,14 +135,29 @@ pub fn write_outputs(
     transforms: &[Sim3],
     cloud: &PointCloud,
     notes: &mut Vec<String>,
-) -> Result<(Written, Vec<FinalCamera>), SlrfError> {
+) -> Result<(Written, Vec<FinalCamera>, Option<Vec<[f64; 3]>>), SlrfError> {
     let out = req.out;
     let mut files = Vec::new();
     // The PLY (mostly encoding and disk bandwidth) is written on its own thread while the
     // LAZ is compressed here; both only read the cloud.
+    // The UTM coordinates are kept for the DSM, which grids the same points.
+    let mut utm = None;
     let (ply, laz) = std::thread::scope(|scope| {
         let ply = scope.spawn(|| write_ply(&out.join("points.ply"), cloud, CoordPrecision::Float));
         let laz = match req.scene.frame.origin() {
+            Some(origin) if !cloud.is_empty() && origin.is_valid() => {
+                let zone = UtmZone::for_position(origin.lat, origin.lon);
+                let points = geoff3d_io::las::enu_to_utm(&cloud.points, origin, zone);
+                let path = out.join("points.laz");
+                let written = geoff3d_io::las::write_las_utm_points(
+                    &path,
+                    &points,
+                    cloud.colors.as_deref(),
+                    zone,
+                );
+                utm = Some(points);
+                written.map(|()| Some(zone))
+            }
             Some(origin) if !cloud.is_empty() => {
                 geoff3d_io::las::write_las_utm(&out.join("points.laz"), cloud, origin).map(Some)
             }
@@ -200,7 +216,7 @@ pub fn write_outputs(
         dsm: None,
         ortho: None,
     };
-    Ok((written, cams))
+    Ok((written, cams, utm))
 }
 
 /// A written camera: view name, camera-to-world pose, intrinsics, the chunk it is core in.
@@ -213,6 +229,7 @@ pub fn write_maps(
     req: &RunRequest,
     cams: &[FinalCamera],
     cloud: &PointCloud,
+    utm: Option<Vec<[f64; 3]>>,
     voxel: f64,
     notes: &mut Vec<String>,
 ) -> (
@@ -236,12 +253,13 @@ pub fn write_maps(
     );
     let inputs = crate::maps::MapInputs {
         cloud,
+        utm,
         cameras: &cameras,
         origin,
         voxel,
         heights: &heights,
     };
-    let dsm = match crate::maps::write_dsm(req.out, &inputs, &settings) {
+    let dsm = match crate::maps::write_dsm(req.out, inputs, &settings) {
         Ok(d) => d,
         Err(e) => {
             notes.push(format!("dsm.tif not written: {e}"));
