@@ -319,7 +319,8 @@ pub fn scale(args: ScaleArgs) -> Result<()> {
     row("post-alignment + global alignment", f("alignment"));
     row("fusion", f("fusion"));
     row("export (PLY, LAZ, cameras, COLMAP)", f("export"));
-    row("maps (DSM, orthophoto)", f("maps"));
+    row("maps: DSM", f("dsm"));
+    row("maps: orthophoto (images decoded)", f("orthophoto"));
     row("process wall time", wall);
     let non_predictor = wall - predictor;
     println!();

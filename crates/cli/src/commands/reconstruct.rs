@@ -334,7 +334,7 @@ pub fn summary(r: &RunReport, out: &Path) -> String {
         "predictor {} ({}), pipeline {:?}, seed {}\n\
          views: {} used, {} excluded; chunks: {} ({} predicted, {} resumed, {} failed)\n\
          fused {} points (voxel {:.3} m) from {} confident core pixels; {} cameras\n\
-         time: inference {:.1} s (predictor {:.1} s), alignment {:.1} s, fusion {:.1} s, export {:.1} s, maps {:.1} s",
+         time: inference {:.1} s (predictor {:.1} s), alignment {:.1} s, fusion {:.1} s, export {:.1} s, maps {:.1} s (DSM {:.1} s)",
         r.predictor,
         if r.predictor.starts_with("simulated") { "a simulation from the scene's ground truth" } else { "network" },
         r.pipeline,
@@ -354,7 +354,8 @@ pub fn summary(r: &RunReport, out: &Path) -> String {
         secs(t.alignment),
         secs(t.fusion),
         secs(t.export),
-        secs(t.maps),
+        secs(t.dsm + t.orthophoto),
+        secs(t.dsm),
     );
     if let Some(b) = r.peak_rss_bytes {
         s.push_str(&format!(

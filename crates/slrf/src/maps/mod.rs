@@ -175,6 +175,27 @@ pub struct OrthoReport {
     pub bytes: u64,
 }
 
+/// A map on `grid` in `zone` as a Cloud-Optimized GeoTIFF.
+fn write_map(
+    path: &Path,
+    grid: &MapGrid,
+    zone: UtmZone,
+    pixels: Pixels,
+) -> Result<geoff3d_io::cog::CogSummary, SlrfError> {
+    let georef = GeoGrid {
+        epsg: zone.epsg(),
+        west: grid.west,
+        north: grid.north,
+        cell: grid.cell,
+    };
+    let raster = Raster {
+        width: grid.width,
+        height: grid.height,
+        pixels,
+    };
+    Ok(write_cog(path, &georef, raster)?)
+}
+
 /// Write `dsm.tif` into `out_dir`.
 pub fn write_dsm(
     out_dir: &Path,
@@ -195,23 +216,11 @@ pub fn write_dsm(
     let cells_with_points =
         values.iter().filter(|&&v| v != dsm::NODATA).count() - fill.cells_filled;
     let file = "dsm.tif";
-    let summary = write_cog(
-        &out_dir.join(file),
-        &GeoGrid {
-            epsg: zone.epsg(),
-            west: grid.west,
-            north: grid.north,
-            cell,
-        },
-        Raster {
-            width: grid.width,
-            height: grid.height,
-            pixels: Pixels::Float32 {
-                values: values.clone(),
-                nodata: dsm::NODATA,
-            },
-        },
-    )?;
+    let pixels = Pixels::Float32 {
+        values: values.clone(),
+        nodata: dsm::NODATA,
+    };
+    let summary = write_map(&out_dir.join(file), &grid, zone, pixels)?;
     let report = DsmReport {
         file: file.into(),
         epsg: zone.epsg(),
@@ -285,19 +294,11 @@ pub fn write_orthophoto(
     };
     let (pixels, counts) = ortho::true_orthophoto(&grid, &frame, &surface, views);
     let file = "orthophoto.tif";
-    let summary = write_cog(
+    let summary = write_map(
         &out_dir.join(file),
-        &GeoGrid {
-            epsg: dsm.zone.epsg(),
-            west: grid.west,
-            north: grid.north,
-            cell,
-        },
-        Raster {
-            width: grid.width,
-            height: grid.height,
-            pixels: Pixels::Rgba8 { pixels },
-        },
+        &grid,
+        dsm.zone,
+        Pixels::Rgba8 { pixels },
     )?;
     Ok(OrthoReport {
         file: file.into(),

@@ -117,6 +117,8 @@ pub fn true_orthophoto(
         .into_par_iter()
         .map(|y| {
             let mut counts = OrthoCounts::default();
+            // One buffer of in-image views per row, not one allocation per cell.
+            let mut seen = Vec::new();
             let row = (0..grid.width)
                 .map(|x| {
                     let h = dsm.height_at_cell(
@@ -132,7 +134,7 @@ pub fn true_orthophoto(
                         y: y as f64 + 0.5,
                         h,
                     };
-                    colour_cell(&ctx, &cell, candidates, &mut counts)
+                    colour_cell(&ctx, &cell, candidates, &mut seen, &mut counts)
                 })
                 .collect();
             (row, counts)
@@ -218,23 +220,22 @@ fn colour_cell(
     ctx: &Context,
     cell: &Cell,
     candidates: &[usize],
+    seen: &mut Vec<(f64, usize, f64, f64)>,
     counts: &mut OrthoCounts,
 ) -> [u8; 4] {
     let (frame, views) = (ctx.frame, &ctx.views);
     let p = frame.at(cell.x, cell.y, cell.h);
     // In-image views with their nadir cosine and image position, most nadir first.
-    let mut seen: Vec<(f64, usize, f64, f64)> = candidates
-        .iter()
-        .filter_map(|&i| {
-            let v = &views[i];
-            let q = v.w2c.apply(&p);
-            let (u, vv) = v.view.k.project(&q)?;
-            let inside =
-                u >= 0.0 && vv >= 0.0 && u < v.view.k.width as f64 && vv < v.view.k.height as f64;
-            let to_cam = v.centre - p;
-            inside.then(|| (to_cam.z / to_cam.norm(), i, u, vv))
-        })
-        .collect();
+    seen.clear();
+    seen.extend(candidates.iter().filter_map(|&i| {
+        let v = &views[i];
+        let q = v.w2c.apply(&p);
+        let (u, vv) = v.view.k.project(&q)?;
+        let inside =
+            u >= 0.0 && vv >= 0.0 && u < v.view.k.width as f64 && vv < v.view.k.height as f64;
+        let to_cam = v.centre - p;
+        inside.then(|| (to_cam.z / to_cam.norm(), i, u, vv))
+    }));
     if seen.is_empty() {
         return [0; 4];
     }
@@ -242,7 +243,7 @@ fn colour_cell(
     let to_cells = frame.cells_per_metre(cell.x, cell.y, cell.h);
     let mut best: Option<f64> = None;
     let (mut sum, mut weights, mut used) = ([0f64; 3], 0f64, 0usize);
-    for &(cosine, i, u, v) in &seen {
+    for &(cosine, i, u, v) in seen.iter() {
         if best.is_some_and(|b| cosine < b - BLEND_COSINE) {
             break;
         }

@@ -622,7 +622,11 @@ pub fn reconstruct(
 
     progress(&Progress::Stage("export"));
     let t0 = Instant::now();
-    let (mut written, cams, utm) = outputs::write_outputs(
+    let outputs::Exported {
+        mut written,
+        cameras: cams,
+        utm,
+    } = outputs::write_outputs(
         req,
         &inferred.outcomes,
         &store,
@@ -635,13 +639,13 @@ pub fn reconstruct(
     if req.settings.maps.is_some() {
         progress(&Progress::Stage("maps"));
     }
-    let t0 = Instant::now();
-    (written.dsm, written.ortho) = outputs::write_maps(req, &cams, &cloud, utm, voxel, &mut notes);
+    let maps = outputs::write_maps(req, &cams, &cloud, utm, voxel, &mut notes);
+    (written.dsm, written.ortho) = (maps.dsm, maps.ortho);
     let map_files = written.dsm.iter().map(|d| d.file.clone());
     written
         .files
         .extend(map_files.chain(written.ortho.iter().map(|o| o.file.clone())));
-    timings.maps = t0.elapsed().as_secs_f64();
+    (timings.dsm, timings.orthophoto) = (maps.dsm_s, maps.ortho_s);
     timings.run_total = t_all.elapsed().as_secs_f64();
 
     let report = report::build(report::ReportParts {

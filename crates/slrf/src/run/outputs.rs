@@ -135,7 +135,7 @@ pub fn write_outputs(
     transforms: &[Sim3],
     cloud: &PointCloud,
     notes: &mut Vec<String>,
-) -> Result<(Written, Vec<FinalCamera>, Option<Vec<[f64; 3]>>), SlrfError> {
+) -> Result<Exported, SlrfError> {
     let out = req.out;
     let mut files = Vec::new();
     // The PLY (mostly encoding and disk bandwidth) is written on its own thread while the
@@ -216,11 +216,32 @@ pub fn write_outputs(
         dsm: None,
         ortho: None,
     };
-    Ok((written, cams, utm))
+    Ok(Exported {
+        written,
+        cameras: cams,
+        utm,
+    })
+}
+
+/// What the export wrote, with what the maps reuse: the written cameras and the cloud in UTM.
+pub struct Exported {
+    pub written: Written,
+    pub cameras: Vec<FinalCamera>,
+    /// The fused cloud in the origin's UTM zone, as written to points.laz.
+    pub utm: Option<Vec<[f64; 3]>>,
 }
 
 /// A written camera: view name, camera-to-world pose, intrinsics, the chunk it is core in.
 pub type FinalCamera = (String, Se3, Pinhole, usize);
+
+/// The maps a run wrote and the seconds each took.
+#[derive(Default)]
+pub struct MapsWritten {
+    pub dsm: Option<crate::maps::DsmReport>,
+    pub ortho: Option<crate::maps::OrthoReport>,
+    pub dsm_s: f64,
+    pub ortho_s: f64,
+}
 
 /// The maps of a georeferenced run with maps enabled. A map that cannot be made is a note,
 /// not a failed run: the cloud and cameras are already on disk, and `geoff3d export` can make
@@ -232,17 +253,15 @@ pub fn write_maps(
     utm: Option<Vec<[f64; 3]>>,
     voxel: f64,
     notes: &mut Vec<String>,
-) -> (
-    Option<crate::maps::DsmReport>,
-    Option<crate::maps::OrthoReport>,
-) {
+) -> MapsWritten {
     let Some(settings) = req.settings.maps else {
-        return (None, None);
+        return MapsWritten::default();
     };
     let Some(origin) = req.scene.frame.origin() else {
         notes.push("maps not written: the scene frame is local (no geodetic origin)".into());
-        return (None, None);
+        return MapsWritten::default();
     };
+    let t0 = std::time::Instant::now();
     let cameras: Vec<(Se3, Pinhole)> = cams.iter().map(|(_, p, k, _)| (*p, *k)).collect();
     let heights = crate::maps::height_reference(
         req.scene
@@ -263,9 +282,11 @@ pub fn write_maps(
         Ok(d) => d,
         Err(e) => {
             notes.push(format!("dsm.tif not written: {e}"));
-            return (None, None);
+            return MapsWritten::default();
         }
     };
+    let dsm_s = t0.elapsed().as_secs_f64();
+    let t0 = std::time::Instant::now();
     let named: Vec<(&str, Se3, Pinhole)> = cams
         .iter()
         .map(|(n, p, k, _)| (n.as_str(), *p, *k))
@@ -273,5 +294,10 @@ pub fn write_maps(
     let ortho = crate::maps::write_orthophoto_from_scene(
         req.out, &dsm, origin, req.scene, &named, &settings, notes,
     );
-    (Some(dsm.report), ortho)
+    MapsWritten {
+        dsm: Some(dsm.report),
+        ortho,
+        dsm_s,
+        ortho_s: t0.elapsed().as_secs_f64(),
+    }
 }

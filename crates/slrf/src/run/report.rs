@@ -27,9 +27,11 @@ pub struct Timings {
     pub alignment: f64,
     pub fusion: f64,
     pub export: f64,
-    /// DSM and orthophoto.
+    /// The DSM, and the orthophoto (its images' decoding included).
     #[serde(default)]
-    pub maps: f64,
+    pub dsm: f64,
+    #[serde(default)]
+    pub orthophoto: f64,
     /// Everything inside `reconstruct`.
     pub run_total: f64,
 }
