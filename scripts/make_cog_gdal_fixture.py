@@ -6,8 +6,8 @@ before data, smallest overview's data first). The SHA-256 of each file ties
 the answers to the exact bytes: the Rust test writes the same files again and compares hashes.
 
 One-off, from the repository root, in a scratch virtual environment:
-    python3 -m venv /tmp/oracle && /tmp/oracle/bin/pip install rasterio rio-cogeo numpy
-    /tmp/oracle/bin/python scripts/make_cog_gdal_fixture.py
+    python3 -m venv target/oracle-venv && target/oracle-venv/bin/pip install rasterio rio-cogeo numpy
+    target/oracle-venv/bin/python scripts/make_cog_gdal_fixture.py
 """
 
 import hashlib

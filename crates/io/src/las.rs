@@ -220,6 +220,18 @@ pub fn write_las(path: &Path, cloud: &PointCloud) -> Result<()> {
 /// offset needs the UTM extent before the first point is written. Point formats stay 0/2:
 /// LAS 1.4 allows the WKT bit with them, and they keep the file small.
 pub fn write_las_utm(path: &Path, cloud_local: &PointCloud, origin: Geodetic) -> Result<UtmZone> {
+    let (zone, utm) = cloud_to_utm(path, cloud_local, origin)?;
+    write_las_utm_points(path, &utm, cloud_local.colors.as_deref(), zone)?;
+    Ok(zone)
+}
+
+/// The cloud (local ENU about `origin`) in the UTM zone of the origin, as [`write_las_utm`]
+/// writes it; `path` is the file the points are for, named in the errors.
+pub fn cloud_to_utm(
+    path: &Path,
+    cloud_local: &PointCloud,
+    origin: Geodetic,
+) -> Result<(UtmZone, Vec<[f64; 3]>)> {
     cloud_local
         .check_lengths()
         .map_err(|m| IoError::format(path, m))?;
@@ -231,9 +243,7 @@ pub fn write_las_utm(path: &Path, cloud_local: &PointCloud, origin: Geodetic) ->
     }
     let zone = UtmZone::for_position(origin.lat, origin.lon);
     // A non-finite ENU point stays non-finite through the conversion; the core refuses it.
-    let utm = enu_to_utm(&cloud_local.points, origin, zone);
-    write_las_utm_points(path, &utm, cloud_local.colors.as_deref(), zone)?;
-    Ok(zone)
+    Ok((zone, enu_to_utm(&cloud_local.points, origin, zone)))
 }
 
 /// Write points already in `zone` (easting, northing, height; [`enu_to_utm`]) as LAS/LAZ with

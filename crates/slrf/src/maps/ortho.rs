@@ -53,6 +53,17 @@ pub struct OrthoCounts {
 }
 
 impl DsmSurface<'_> {
+    /// Lowest and highest valid height.
+    fn height_range(&self) -> (f64, f64) {
+        let valid = self
+            .values
+            .iter()
+            .filter(|v| **v != self.nodata && v.is_finite());
+        valid.fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &v| {
+            (lo.min(v as f64), hi.max(v as f64))
+        })
+    }
+
     fn height_at_cell(&self, x: i64, y: i64) -> Option<f64> {
         let g = self.grid;
         if x < 0 || y < 0 || x as usize >= g.width || y as usize >= g.height {
@@ -98,12 +109,8 @@ pub fn true_orthophoto(
         })
         .collect();
     let dsm_per_cell = grid.cell / dsm.grid.cell;
-    let top = dsm
-        .values
-        .iter()
-        .filter(|v| **v != dsm.nodata && v.is_finite())
-        .fold(f64::NEG_INFINITY, |m, &v| m.max(v as f64));
-    let buckets = footprint_buckets(grid, frame, dsm, &prepared);
+    let (lowest, top) = dsm.height_range();
+    let buckets = footprint_buckets(grid, frame, (lowest, top), &prepared);
     let ctx = Context {
         frame,
         dsm,
@@ -163,16 +170,9 @@ struct Cell {
 fn footprint_buckets(
     grid: &MapGrid,
     frame: &LocalFrame,
-    dsm: &DsmSurface,
+    (lo, hi): (f64, f64),
     views: &[Prepared],
 ) -> Vec<Vec<usize>> {
-    let valid = dsm
-        .values
-        .iter()
-        .filter(|v| **v != dsm.nodata && v.is_finite());
-    let (lo, hi) = valid.fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &v| {
-        (lo.min(v as f64), hi.max(v as f64))
-    });
     let (across, down) = (grid.width.div_ceil(BUCKET), grid.height.div_ceil(BUCKET));
     (0..across * down)
         .into_par_iter()

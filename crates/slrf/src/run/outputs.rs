@@ -6,7 +6,6 @@ use super::store::ChunkStore;
 use super::RunRequest;
 use crate::error::SlrfError;
 use geoff3d_core::rng::{choose_sorted, rng_for, Stage};
-use geoff3d_core::utm::UtmZone;
 use geoff3d_core::{Pinhole, Se3, Sim3};
 use geoff3d_io::cameras_json::{write_cameras_json, CameraRecord, CamerasJson};
 use geoff3d_io::colmap::{write_colmap_text, ColmapCamera, ColmapImage, ColmapModel, ColmapPoint};
@@ -145,21 +144,15 @@ pub fn write_outputs(
     let (ply, laz) = std::thread::scope(|scope| {
         let ply = scope.spawn(|| write_ply(&out.join("points.ply"), cloud, CoordPrecision::Float));
         let laz = match req.scene.frame.origin() {
-            Some(origin) if !cloud.is_empty() && origin.is_valid() => {
-                let zone = UtmZone::for_position(origin.lat, origin.lon);
-                let points = geoff3d_io::las::enu_to_utm(&cloud.points, origin, zone);
-                let path = out.join("points.laz");
-                let written = geoff3d_io::las::write_las_utm_points(
-                    &path,
-                    &points,
-                    cloud.colors.as_deref(),
-                    zone,
-                );
-                utm = Some(points);
-                written.map(|()| Some(zone))
-            }
             Some(origin) if !cloud.is_empty() => {
-                geoff3d_io::las::write_las_utm(&out.join("points.laz"), cloud, origin).map(Some)
+                let path = out.join("points.laz");
+                geoff3d_io::las::cloud_to_utm(&path, cloud, origin).and_then(|(zone, points)| {
+                    let colors = cloud.colors.as_deref();
+                    let written =
+                        geoff3d_io::las::write_las_utm_points(&path, &points, colors, zone);
+                    utm = Some(points);
+                    written.map(|()| Some(zone))
+                })
             }
             _ => Ok(None),
         };
