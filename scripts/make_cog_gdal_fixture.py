@@ -1,6 +1,6 @@
 """Regenerates crates/io/tests/fixtures/cog_gdal.json: what GDAL (through rasterio) reads from
 the Cloud-Optimized GeoTIFFs geoff3d writes: CRS, geotransform, size, data type, nodata, block
-size, compression, predictor, overview factors, statistics of the valid pixels, and GDAL's own
+size, compression, predictor, the vertical CRS, overview factors, statistics of the valid pixels, and GDAL's own
 the COG rules as rio-cogeo's validator checks them (GDAL's: tiled, overviews, directories
 before data, smallest overview's data first). The SHA-256 of each file ties
 the answers to the exact bytes: the Rust test writes the same files again and compares hashes.
@@ -12,19 +12,54 @@ One-off, from the repository root, in a scratch virtual environment:
 
 import hashlib
 import json
+import os
 import pathlib
 import subprocess
 import tempfile
 
+# GDAL hides a GeoTIFF's vertical CRS unless asked (its default, for older readers); ask, so
+# the answers say what a vertical-aware client (QGIS, PDAL) sees.
+os.environ["GTIFF_REPORT_COMPD_CS"] = "YES"
+
 import numpy as np
+import pyproj
 import rasterio
 from rio_cogeo.cogeo import cog_validate
 
 OUT = pathlib.Path("crates/io/tests/fixtures/cog_gdal.json")
 
+
+def crs_answers(crs):
+    """The horizontal EPSG code and what GDAL (through PROJ) makes of the heights."""
+    crs = pyproj.CRS.from_wkt(crs.to_wkt())
+    if crs.is_compound:
+        horizontal, vertical = crs.sub_crs_list
+        return {
+            "epsg": horizontal.to_epsg(),
+            "vertical": vertical.name,
+            "vertical_epsg": vertical.to_epsg(),
+        }
+    heights = [a.name for a in crs.axis_info[2:]]
+    return {
+        "epsg": crs.to_epsg() or (crs.to_2d().to_epsg()),
+        "vertical": heights[0] if heights else None,
+    }
+
+
 with tempfile.TemporaryDirectory() as tmp:
     subprocess.run(
-        ["cargo", "run", "--release", "-q", "-p", "geoff3d-io", "--example", "cog_check_files", "--", tmp],
+        [
+            "cargo",
+            "run",
+            "--release",
+            "-q",
+            "-p",
+            "geoff3d-io",
+            "--example",
+            "cog_check_files",
+            "--",
+            tmp,
+        ],
         check=True,
     )
     answers = {
@@ -46,7 +81,7 @@ with tempfile.TemporaryDirectory() as tmp:
                 "cog_errors": cog_errors,
                 "cog_warnings": cog_warnings,
                 "sha256": hashlib.sha256(path.read_bytes()).hexdigest(),
-                "epsg": ds.crs.to_epsg(),
+                **crs_answers(ds.crs),
                 "crs_name": ds.crs.to_dict().get("proj", "")
                 + " zone "
                 + str(ds.crs.to_dict().get("zone", "")),

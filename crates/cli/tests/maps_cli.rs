@@ -1,6 +1,7 @@
-//! The maps as a user gets them: `reconstruct` writes dsm.tif and orthophoto.tif for a
-//! georeferenced scene (not with --no-rasters), `geoff3d export dsm|ortho RUN_DIR` makes them
-//! again with other settings and records them in report.json, and misuse gets clear errors.
+//! The maps as a user gets them: `reconstruct` writes dsm.tif, orthophoto.tif and
+//! points.copc.laz for a georeferenced scene (not with --no-rasters / --no-copc) and the
+//! report.html page, `geoff3d export dsm|ortho|copc|report RUN_DIR` makes them again (with
+//! other settings) and records them in report.json, and misuse gets clear errors.
 
 mod common;
 
@@ -64,6 +65,74 @@ fn reconstruct_writes_the_maps_and_export_remakes_them() {
         Some(dsm_grid.cell)
     );
 
+    // The streaming cloud holds every fused point, in the LAZ's CRS.
+    assert!(stdout.contains("points.copc.laz: "), "{stdout}");
+    let copc = geoff3d_io::copc::read_copc(&run.join("points.copc.laz")).unwrap();
+    let points: usize = copc.nodes.iter().map(|n| n.points.len()).sum();
+    assert_eq!(points as u64, r["counts"]["points"].as_u64().unwrap());
+    assert_eq!(r["outputs"]["copc"]["points"].as_u64(), Some(points as u64));
+    assert!(copc.wkt.contains("UTM zone 32N"));
+    assert!(files.iter().any(|f| f == "points.copc.laz"));
+
+    // The page: every section, pictures inline, nothing fetched from elsewhere.
+    let page = std::fs::read_to_string(run.join("report.html")).unwrap();
+    for section in [
+        "<h2>Plan</h2>",
+        "<h2>Maps</h2>",
+        "<h2>Camera positions against the priors</h2>",
+        "<h2>Stage timings</h2>",
+        "<h2>Chunks</h2>",
+        "<h2>Exclusions, failures and notes</h2>",
+    ] {
+        assert!(page.contains(section), "{section}");
+    }
+    assert_eq!(page.matches("src=\"data:image/png;base64,").count(), 3);
+    assert!(!page.contains("<script") && !page.contains("http://") && !page.contains("https://"));
+    let cameras = r["counts"]["cameras_written"].as_u64().unwrap();
+    assert!(
+        page.contains(&format!("cameras with a prior</td><td>{cameras}</td>")),
+        "residuals of every camera"
+    );
+    assert!(page.contains("No metrics.json"));
+    assert!(files.iter().any(|f| f == "report.html"));
+    // eval beside the run adds its metrics to the page.
+    ok(&geoff3d()
+        .arg("eval")
+        .arg(&run)
+        .arg("--gt")
+        .arg(&scene)
+        .output()
+        .unwrap());
+    let page = std::fs::read_to_string(run.join("report.html")).unwrap();
+    assert!(
+        page.contains("<span>ate_rmse</span>"),
+        "metrics on the page"
+    );
+
+    // export copc remakes the file from the run's cloud; export report the page.
+    std::fs::remove_file(run.join("points.copc.laz")).unwrap();
+    let out = ok(&geoff3d()
+        .args(["export", "copc"])
+        .arg(&run)
+        .output()
+        .unwrap());
+    assert!(out.contains("octree nodes"), "{out}");
+    let again = geoff3d_io::copc::read_copc(&run.join("points.copc.laz")).unwrap();
+    assert_eq!(
+        again.nodes.iter().map(|n| n.points.len()).sum::<usize>(),
+        points
+    );
+    std::fs::remove_file(run.join("report.html")).unwrap();
+    let out = ok(&geoff3d()
+        .args(["export", "report"])
+        .arg(&run)
+        .output()
+        .unwrap());
+    assert!(
+        out.contains("report.html") && run.join("report.html").exists(),
+        "{out}"
+    );
+
     // Coarser maps from the finished run.
     let out = ok(&geoff3d()
         .args(["export", "dsm", "--dsm-resolution", "5"])
@@ -97,9 +166,12 @@ fn reconstruct_writes_the_maps_and_export_remakes_them() {
 
     // No maps on request.
     let bare = dir.path().join("bare");
-    let stdout = reconstruct(&scene, &bare, &["--no-rasters"]);
+    let stdout = reconstruct(&scene, &bare, &["--no-rasters", "--no-copc"]);
     assert!(!stdout.contains("dsm.tif"), "{stdout}");
     assert!(!bare.join("dsm.tif").exists() && !bare.join("orthophoto.tif").exists());
+    assert!(!bare.join("points.copc.laz").exists());
+    let page = std::fs::read_to_string(bare.join("report.html")).unwrap();
+    assert!(page.contains("No maps in this run"));
 
     // An orthophoto needs a DSM; export needs a finished run.
     let fail = geoff3d()

@@ -76,6 +76,17 @@ impl UtmZone {
             epsg = self.epsg()
         )
     }
+
+    /// The zone with heights above mean sea level (EPSG:5714, "MSL height", the vertical CRS
+    /// for a sea-level height whose geoid is not named), as an OGC WKT1 compound CRS.
+    pub fn wkt_with_msl_height(&self) -> String {
+        format!(
+            "COMPD_CS[\"WGS 84 / UTM zone {n}{hemi} + MSL height\",{horizontal},VERT_CS[\"MSL height\",VERT_DATUM[\"Mean Sea Level\",2005,AUTHORITY[\"EPSG\",\"5100\"]],UNIT[\"metre\",1,AUTHORITY[\"EPSG\",\"9001\"]],AXIS[\"Gravity-related height\",UP],AUTHORITY[\"EPSG\",\"5714\"]]]",
+            n = self.number,
+            hemi = if self.north { "N" } else { "S" },
+            horizontal = self.wkt()
+        )
+    }
 }
 
 /// Easting/northing (m) in a zone.

@@ -2,7 +2,7 @@
 //! the GDAL oracle (`scripts/make_cog_gdal_fixture.py`):
 //! `cargo run --release -p geoff3d-io --example cog_check_files -- OUT_DIR`.
 
-use geoff3d_io::cog::{check_pattern, write_cog, CHECK_FILES, CHECK_GRID};
+use geoff3d_io::cog::{check_pattern, write_cog, GeoGrid, CHECK_FILES, CHECK_GRID};
 use std::path::PathBuf;
 
 fn main() {
@@ -11,9 +11,12 @@ fn main() {
         std::process::exit(2);
     };
     std::fs::create_dir_all(&out).expect("create the output folder");
-    for (name, w, h, rgba) in CHECK_FILES {
-        let summary =
-            write_cog(&out.join(name), &CHECK_GRID, check_pattern(w, h, rgba)).expect("write");
+    for (name, w, h, rgba, vertical) in CHECK_FILES {
+        let grid = GeoGrid {
+            vertical_epsg: vertical,
+            ..CHECK_GRID
+        };
+        let summary = write_cog(&out.join(name), &grid, check_pattern(w, h, rgba)).expect("write");
         println!("{name}: {:?}, {} bytes", summary.levels, summary.bytes);
     }
 }

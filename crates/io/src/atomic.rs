@@ -24,6 +24,15 @@ pub fn write_atomic_with(
     path: &Path,
     fill: impl FnOnce(&mut dyn std::io::Write) -> std::io::Result<()>,
 ) -> Result<()> {
+    write_atomic_seekable(path, |w| fill(w))
+}
+
+/// As [`write_atomic_with`], for formats whose header is only known at the end: `fill` may
+/// seek back in the temporary file (the buffer is flushed on every seek) to patch it.
+pub fn write_atomic_seekable(
+    path: &Path,
+    fill: impl FnOnce(&mut std::io::BufWriter<std::fs::File>) -> std::io::Result<()>,
+) -> Result<()> {
     let tmp = temp_path(path);
     let result = (|| -> std::io::Result<()> {
         let mut w = std::io::BufWriter::new(std::fs::File::create(&tmp)?);

@@ -14,7 +14,7 @@ use rayon::prelude::*;
 use std::path::Path;
 
 /// Coordinates are stored as integers times this scale (LAS convention): 1 mm.
-const LAS_SCALE: f64 = 0.001;
+pub(crate) const LAS_SCALE: f64 = 0.001;
 
 /// Points converted per rayon task in [`write_las_utm`]: large enough to amortise scheduling,
 /// small enough to balance a 10M-point cloud over all cores.
@@ -221,7 +221,7 @@ pub fn write_las(path: &Path, cloud: &PointCloud) -> Result<()> {
 /// LAS 1.4 allows the WKT bit with them, and they keep the file small.
 pub fn write_las_utm(path: &Path, cloud_local: &PointCloud, origin: Geodetic) -> Result<UtmZone> {
     let (zone, utm) = cloud_to_utm(path, cloud_local, origin)?;
-    write_las_utm_points(path, &utm, cloud_local.colors.as_deref(), zone)?;
+    write_las_utm_points(path, &utm, cloud_local.colors.as_deref(), &zone.wkt())?;
     Ok(zone)
 }
 
@@ -246,15 +246,15 @@ pub fn cloud_to_utm(
     Ok((zone, enu_to_utm(&cloud_local.points, origin, zone)))
 }
 
-/// Write points already in `zone` (easting, northing, height; [`enu_to_utm`]) as LAS/LAZ with
-/// the zone's CRS, as [`write_las_utm`] does.
+/// Write points already in a UTM zone (easting, northing, height; [`enu_to_utm`]) as LAS/LAZ
+/// with that CRS as OGC WKT ([`UtmZone::wkt`], or a compound CRS naming the heights too).
 pub fn write_las_utm_points(
     path: &Path,
     utm: &[[f64; 3]],
     colors: Option<&[[u8; 3]]>,
-    zone: UtmZone,
+    wkt: &str,
 ) -> Result<()> {
-    write_las_with_crs(path, utm, colors, Some(&zone.wkt()))
+    write_las_with_crs(path, utm, colors, Some(wkt))
 }
 
 /// Local ENU about `origin` to (easting, northing, ellipsoidal height) in `zone`, in parallel.
@@ -273,14 +273,11 @@ pub fn enu_to_utm(points: &[[f64; 3]], origin: Geodetic, zone: UtmZone) -> Vec<[
     out
 }
 
-/// The one LAS/LAZ writer behind [`write_las`] and [`write_las_utm`]: 1 mm scale, offset at
-/// the rounded centre of the extent, optional colours, and when `wkt` is given an OGC
-/// coordinate system WKT VLR with the global-encoding WKT bit set.
-fn write_las_with_crs(
+/// Refuses what LAS cannot store: a colour list of another length, non-finite coordinates.
+pub(crate) fn refuse_unstorable(
     path: &Path,
     points: &[[f64; 3]],
     colors: Option<&[[u8; 3]]>,
-    wkt: Option<&str>,
 ) -> Result<()> {
     if let Some(c) = colors {
         if c.len() != points.len() {
@@ -296,23 +293,12 @@ fn write_las_with_crs(
             "LAS cannot store non-finite coordinates",
         ));
     }
-    let mut builder = las::Builder::from((1, 4));
-    builder.point_format = las::point::Format::new(if colors.is_some() { 2 } else { 0 })
-        .map_err(|e| las_err(path, e))?;
-    if let Some(wkt) = wkt {
-        // LAS 1.4: the WKT record is a NUL-terminated string; the WKT bit tells readers to look
-        // for it rather than for GeoTIFF keys.
-        let mut data = wkt.as_bytes().to_vec();
-        data.push(0);
-        builder.vlrs.push(las::Vlr {
-            user_id: "LASF_Projection".to_string(),
-            record_id: 2112,
-            description: "OGC coordinate system WKT".to_string(),
-            data,
-        });
-        builder.has_wkt_crs = true;
-    }
-    // Offset at the centre of the extent: the i32 coordinates then reach ±2147 km at 1 mm.
+    Ok(())
+}
+
+/// The LAS offsets of a cloud stored at [`LAS_SCALE`]: the rounded centre of the extent, where
+/// the i32 coordinates reach ±2147 km at 1 mm. An extent too large for that is refused.
+pub(crate) fn las_offsets(path: &Path, points: &[[f64; 3]]) -> Result<[f64; 3]> {
     let offset = |axis: usize| -> f64 {
         let (lo, hi) = points
             .iter()
@@ -336,6 +322,36 @@ fn write_las_with_crs(
             "cloud extent too large for LAS at 1 mm resolution (over 4000 km)",
         ));
     }
+    Ok(offsets)
+}
+
+/// The one LAS/LAZ writer behind [`write_las`] and [`write_las_utm`]: 1 mm scale, offset at
+/// the rounded centre of the extent, optional colours, and when `wkt` is given an OGC
+/// coordinate system WKT VLR with the global-encoding WKT bit set.
+fn write_las_with_crs(
+    path: &Path,
+    points: &[[f64; 3]],
+    colors: Option<&[[u8; 3]]>,
+    wkt: Option<&str>,
+) -> Result<()> {
+    refuse_unstorable(path, points, colors)?;
+    let mut builder = las::Builder::from((1, 4));
+    builder.point_format = las::point::Format::new(if colors.is_some() { 2 } else { 0 })
+        .map_err(|e| las_err(path, e))?;
+    if let Some(wkt) = wkt {
+        // LAS 1.4: the WKT record is a NUL-terminated string; the WKT bit tells readers to look
+        // for it rather than for GeoTIFF keys.
+        let mut data = wkt.as_bytes().to_vec();
+        data.push(0);
+        builder.vlrs.push(las::Vlr {
+            user_id: "LASF_Projection".to_string(),
+            record_id: 2112,
+            description: "OGC coordinate system WKT".to_string(),
+            data,
+        });
+        builder.has_wkt_crs = true;
+    }
+    let offsets = las_offsets(path, points)?;
     let transform = |offset: f64| las::Transform {
         scale: LAS_SCALE,
         offset,

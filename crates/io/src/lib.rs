@@ -15,6 +15,7 @@ pub mod chunk_artifact;
 pub mod cloud_plot;
 pub mod cog;
 pub mod colmap;
+pub mod copc;
 pub mod depth;
 pub mod error;
 pub mod image_meta;

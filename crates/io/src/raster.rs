@@ -124,11 +124,18 @@ impl Canvas {
 
     /// Save as PNG.
     pub fn save_png(&self, path: &Path) -> Result<()> {
+        std::fs::write(path, self.png_bytes()).map_err(|e| IoError::io(path, e))
+    }
+
+    /// The picture as PNG bytes (e.g. to embed in a page).
+    pub fn png_bytes(&self) -> Vec<u8> {
         let flat: Vec<u8> = self.pixels.iter().flatten().copied().collect();
         let img =
             image::RgbImage::from_raw(self.width, self.height, flat).expect("buffer matches size");
-        img.save_with_format(path, image::ImageFormat::Png)
-            .map_err(|e| IoError::format(path, format!("cannot write PNG: {e}")))
+        let mut out = std::io::Cursor::new(Vec::new());
+        img.write_to(&mut out, image::ImageFormat::Png)
+            .expect("PNG encoding into memory cannot fail");
+        out.into_inner()
     }
 }
 

@@ -204,10 +204,14 @@ fn gdal_read_these_exact_files() {
     )
     .unwrap();
     let dir = tempfile::tempdir().unwrap();
-    for (name, w, h, rgba) in CHECK_FILES {
+    for (name, w, h, rgba, vertical) in CHECK_FILES {
+        let grid = GeoGrid {
+            vertical_epsg: vertical,
+            ..CHECK_GRID
+        };
         let gdal = &fixture["files"][name];
         let path = dir.path().join(name);
-        write_cog(&path, &CHECK_GRID, check_pattern(w, h, rgba)).unwrap();
+        write_cog(&path, &grid, check_pattern(w, h, rgba)).unwrap();
         assert_eq!(
             gdal["sha256"],
             sha256_hex(&std::fs::read(&path).unwrap()),
@@ -220,6 +224,15 @@ fn gdal_read_these_exact_files() {
             "{name}"
         );
         assert_eq!(gdal["epsg"], CHECK_GRID.epsg, "{name}");
+        // GDAL sees the heights' CRS: MSL height by its EPSG code, the WGS 84 ellipsoid as
+        // the third axis of a 3D CRS.
+        match vertical {
+            Some(5714) => assert_eq!(gdal["vertical_epsg"], 5714, "{name}"),
+            Some(4979) => assert_eq!(gdal["vertical"], "Ellipsoidal height", "{name}"),
+            _ => assert!(gdal["vertical"].is_null(), "{name}"),
+        }
+        let (read_grid, _) = geoff3d_io::cog::read_geotiff(&path).unwrap();
+        assert_eq!(read_grid, grid, "{name}");
         let t: Vec<f64> = serde_json::from_value(gdal["transform"].clone()).unwrap();
         assert_eq!(
             t,

@@ -10,6 +10,7 @@ pub mod fuse;
 pub mod maps;
 pub mod perturb;
 pub mod plan;
+pub mod report_html;
 pub mod run;
 
 pub use error::SlrfError;

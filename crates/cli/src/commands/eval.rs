@@ -164,8 +164,20 @@ pub fn run(args: EvalArgs) -> Result<()> {
     Ok(())
 }
 
-/// Write `metrics.json`.
+/// Write `metrics.json`; beside a run's report.json, remake the run's report.html with them.
 pub fn write_metrics(report: &geoff3d_eval::Report, out: &Path) -> Result<()> {
     let text = serde_json::to_string_pretty(&report.to_json())?;
-    std::fs::write(out, text + "\n").with_context(|| format!("writing {}", out.display()))
+    std::fs::write(out, text + "\n").with_context(|| format!("writing {}", out.display()))?;
+    let run_dir = out.parent().filter(|d| {
+        out.file_name() == Some("metrics.json".as_ref()) && d.join("report.json").is_file()
+    });
+    if let Some(dir) = run_dir {
+        if let Err(e) = geoff3d_slrf::report_html::write_report_html(dir, None) {
+            eprintln!(
+                "note: {} not updated: {e}",
+                dir.join("report.html").display()
+            );
+        }
+    }
+    Ok(())
 }

@@ -1,22 +1,27 @@
-//! `geoff3d export dsm|ortho RUN_DIR`: the maps of a finished run made again from its outputs
-//! (points.ply, cameras.json, report.json), e.g. at another resolution; and the map flags that
-//! `reconstruct` shares.
+//! `geoff3d export dsm|ortho|copc RUN_DIR`: the maps and the COPC point cloud of a finished run
+//! made again from its outputs (points.ply, cameras.json, report.json), e.g. at another
+//! resolution; and the flags that `reconstruct` shares.
 
 use anyhow::{bail, Context, Result};
 use clap::{Args, Subcommand};
+use geoff3d_slrf::maps::copc::{write_point_copc, CopcReport};
 use geoff3d_slrf::maps::grid::MapGrid;
+use geoff3d_slrf::maps::heights::HeightsReport;
 use geoff3d_slrf::maps::{
-    write_dsm, write_orthophoto_from_scene, DsmMap, DsmReport, MapInputs, MapSettings, OrthoReport,
-    DEFAULT_MAX_HOLE_CELLS,
+    write_dsm, write_orthophoto_from_scene, DsmMap, DsmReport, Heights, MapInputs, MapSettings,
+    OrthoReport, DEFAULT_MAX_HOLE_CELLS,
 };
 use std::path::{Path, PathBuf};
 
 /// The maps' flags.
 #[derive(Args, Clone, Debug)]
 pub struct MapOptions {
-    /// Do not write the maps (dsm.tif) of a georeferenced scene.
+    /// Do not write the maps (dsm.tif, orthophoto.tif) of a georeferenced scene.
     #[arg(long)]
     pub no_rasters: bool,
+    /// Do not write points.copc.laz (the streaming point cloud) of a georeferenced scene.
+    #[arg(long)]
+    pub no_copc: bool,
     /// DSM cell size in metres [default: 2× the median ground sampling distance of the working
     /// resolution, at least one fusion voxel].
     #[arg(long, value_parser = positive_metres)]
@@ -54,6 +59,26 @@ pub enum ExportCommand {
     Dsm(DsmArgs),
     /// The true orthophoto, RUN_DIR/orthophoto.tif, on RUN_DIR/dsm.tif, from the scene's images.
     Ortho(OrthoArgs),
+    /// The fused cloud as RUN_DIR/points.copc.laz (Cloud Optimized Point Cloud 1.0, UTM).
+    Copc(CopcArgs),
+    /// The run's page, RUN_DIR/report.html (plan, chunks, timings, maps, prior residuals,
+    /// metrics.json when there).
+    Report(ReportArgs),
+}
+
+#[derive(Args, Debug)]
+pub struct ReportArgs {
+    /// Output directory of a finished `geoff3d reconstruct`.
+    pub run_dir: PathBuf,
+    /// The scene directory, for the camera priors [default: the one recorded in report.json].
+    #[arg(long)]
+    pub scene: Option<PathBuf>,
+}
+
+#[derive(Args, Debug)]
+pub struct CopcArgs {
+    /// Output directory of a finished `geoff3d reconstruct`.
+    pub run_dir: PathBuf,
 }
 
 #[derive(Args, Debug)]
@@ -97,7 +122,71 @@ pub fn run(cmd: ExportCommand) -> Result<()> {
             println!("{}", describe_ortho(&args.run_dir, &report));
             Ok(())
         }
+        ExportCommand::Copc(args) => {
+            let report = export_copc(&args.run_dir)?;
+            println!("{}", describe_copc(&args.run_dir, &report));
+            Ok(())
+        }
+        ExportCommand::Report(args) => {
+            let scene = match &args.scene {
+                Some(p) => Some(
+                    geoff3d_io::load_scene(p)
+                        .with_context(|| format!("loading the scene {}", p.display()))?,
+                ),
+                None => None,
+            };
+            let path = geoff3d_slrf::report_html::write_report_html(&args.run_dir, scene.as_ref())?;
+            println!("wrote {}", path.display());
+            Ok(())
+        }
     }
+}
+
+/// One line on a written COPC file.
+pub fn describe_copc(dir: &Path, r: &CopcReport) -> String {
+    format!(
+        "{}: {} points in {} octree nodes (levels 0-{}, root spacing {:.3} m, EPSG:{}{}), \
+         {:.1} MB",
+        dir.join(&r.file).display(),
+        r.points,
+        r.nodes,
+        r.deepest_level,
+        r.root_spacing_m,
+        r.epsg,
+        r.vertical_epsg
+            .map_or(String::new(), |v| format!(" + EPSG:{v}")),
+        r.bytes as f64 / 1e6
+    )
+}
+
+/// What the run recorded of its heights (older runs: the DSM's words, or unknown).
+fn run_heights(report: &serde_json::Value) -> Heights {
+    if let Ok(h) = serde_json::from_value::<HeightsReport>(report["outputs"]["heights"].clone()) {
+        return Heights::from(&h);
+    }
+    Heights::unknown(
+        report["outputs"]["dsm"]["heights"]
+            .as_str()
+            .unwrap_or("unknown: not recorded by the run"),
+    )
+}
+
+/// Make RUN_DIR/points.copc.laz from the run's fused cloud and record it in report.json.
+pub fn export_copc(dir: &Path) -> Result<CopcReport> {
+    let cams = geoff3d_io::cameras_json::read_cameras_json(&dir.join("cameras.json"))?;
+    let Some(origin) = cams.frame.origin() else {
+        bail!(
+            "{}: the run's frame is local (no geodetic origin): COPC needs a georeferenced scene",
+            dir.join("cameras.json").display()
+        );
+    };
+    let (mut report, report_path) = read_report(dir)?;
+    let cloud = geoff3d_io::ply::read_ply(&dir.join("points.ply"))?;
+    let copc = write_point_copc(dir, &cloud, None, origin, &run_heights(&report))?;
+    report["outputs"]["copc"] = serde_json::to_value(&copc)?;
+    record_file(&mut report, &copc.file);
+    write_report(&report_path, &report)?;
+    Ok(copc)
 }
 
 /// One line on a written orthophoto.
@@ -263,10 +352,7 @@ pub fn export_dsm(dir: &Path, settings: &MapSettings) -> Result<DsmReport> {
             report_path.display()
         )
     })?;
-    let heights = report["outputs"]["dsm"]["heights"]
-        .as_str()
-        .unwrap_or("unknown: not recorded by the run")
-        .to_string();
+    let heights = run_heights(&report);
     let cloud = geoff3d_io::ply::read_ply(&dir.join("points.ply"))?;
     let cameras: Vec<_> = cams
         .cameras

@@ -161,6 +161,7 @@ impl RunOptions {
         };
         s.fusion.max_points = self.max_points.map(|m| m as usize);
         s.maps = self.maps.settings();
+        s.copc = !self.maps.no_copc;
         Ok(s)
     }
 
@@ -334,7 +335,7 @@ pub fn summary(r: &RunReport, out: &Path) -> String {
         "predictor {} ({}), pipeline {:?}, seed {}\n\
          views: {} used, {} excluded; chunks: {} ({} predicted, {} resumed, {} failed)\n\
          fused {} points (voxel {:.3} m) from {} confident core pixels; {} cameras\n\
-         time: inference {:.1} s (predictor {:.1} s), alignment {:.1} s, fusion {:.1} s, export {:.1} s, maps {:.1} s (DSM {:.1} s)",
+         time: inference {:.1} s (predictor {:.1} s), alignment {:.1} s, fusion {:.1} s, export {:.1} s, COPC {:.1} s, maps {:.1} s (DSM {:.1} s)",
         r.predictor,
         if r.predictor.starts_with("simulated") { "a simulation from the scene's ground truth" } else { "network" },
         r.pipeline,
@@ -354,6 +355,7 @@ pub fn summary(r: &RunReport, out: &Path) -> String {
         secs(t.alignment),
         secs(t.fusion),
         secs(t.export),
+        secs(t.copc),
         secs(t.dsm + t.orthophoto),
         secs(t.dsm),
     );
@@ -383,6 +385,9 @@ pub fn summary(r: &RunReport, out: &Path) -> String {
     }
     for n in &r.notes {
         s.push_str(&format!("\nnote: {n}"));
+    }
+    if let Some(c) = &r.outputs.copc {
+        s.push_str(&format!("\n{}", super::export::describe_copc(out, c)));
     }
     if let Some(d) = &r.outputs.dsm {
         s.push_str(&format!("\n{}", super::export::describe(out, d)));

@@ -14,7 +14,7 @@ mod overview;
 mod read;
 mod tiles;
 
-pub use read::read_geotiff;
+pub use read::{read_geotiff, read_geotiff_preview};
 
 use crate::error::{IoError, Result};
 use ifd::Entry;
@@ -34,6 +34,9 @@ pub struct GeoGrid {
     pub north: f64,
     /// Cell size (metres), the same along both axes.
     pub cell: f64,
+    /// EPSG code of the vertical CRS of the values, when known (5714: mean sea level height;
+    /// 4979: WGS 84 ellipsoidal height, as GDAL reads a geographic 3D code there).
+    pub vertical_epsg: Option<u16>,
 }
 
 /// A raster's samples, row-major from the north-west corner.
@@ -242,7 +245,7 @@ fn directory(
         ));
         e.push(Entry::shorts(
             GEO_KEY_DIRECTORY,
-            &geo_keys(grid.epsg as u16),
+            &geo_keys(grid.epsg as u16, grid.vertical_epsg),
         ));
     }
     if let Pixels::Float32 { nodata, .. } = &level.pixels {
@@ -252,19 +255,24 @@ fn directory(
 }
 
 /// GeoKeyDirectory (GeoTIFF 1.0, key revision 1.0): projected model, pixel-is-area, the
-/// projected CRS by EPSG code, metres.
-fn geo_keys(epsg: u16) -> Vec<u16> {
+/// projected CRS by EPSG code, metres; the vertical CRS and its unit (metres) when known.
+fn geo_keys(epsg: u16, vertical: Option<u16>) -> Vec<u16> {
     const GT_MODEL_TYPE: u16 = 1024;
     const GT_RASTER_TYPE: u16 = 1025;
     const PROJECTED_CS_TYPE: u16 = 3072;
     const PROJ_LINEAR_UNITS: u16 = 3076;
+    const VERTICAL_CS_TYPE: u16 = 4096;
+    const VERTICAL_UNITS: u16 = 4099;
     const METRE: u16 = 9001;
-    let keys = [
+    let mut keys = vec![
         (GT_MODEL_TYPE, 1),
         (GT_RASTER_TYPE, 1),
         (PROJECTED_CS_TYPE, epsg),
         (PROJ_LINEAR_UNITS, METRE),
     ];
+    if let Some(v) = vertical {
+        keys.extend([(VERTICAL_CS_TYPE, v), (VERTICAL_UNITS, METRE)]);
+    }
     let mut out = vec![1, 1, 0, keys.len() as u16];
     for (key, value) in keys {
         out.extend([key, 0, 1, value]);
@@ -282,11 +290,14 @@ fn format_nodata(v: f32) -> String {
 }
 
 /// The files the GDAL oracle read (`scripts/make_cog_gdal_fixture.py`): name, width, height,
-/// RGBA or not, all at [`CHECK_GRID`]; the rasters are [`check_pattern`]s.
-pub const CHECK_FILES: [(&str, usize, usize, bool); 3] = [
-    ("dsm_600x300.tif", 600, 300, false),
-    ("ortho_257x40.tif", 257, 40, true),
-    ("dsm_700x520.tif", 700, 520, false),
+/// RGBA or not, vertical CRS; all on [`CHECK_GRID`] (with that vertical CRS); the rasters are
+/// [`check_pattern`]s.
+pub const CHECK_FILES: [(&str, usize, usize, bool, Option<u16>); 5] = [
+    ("dsm_600x300.tif", 600, 300, false, None),
+    ("ortho_257x40.tif", 257, 40, true, None),
+    ("dsm_700x520.tif", 700, 520, false, None),
+    ("dsm_msl_90x60.tif", 90, 60, false, Some(5714)),
+    ("dsm_ellipsoidal_90x60.tif", 90, 60, false, Some(4979)),
 ];
 
 /// The grid of [`CHECK_FILES`]: half-metre cells in UTM zone 32N.
@@ -295,6 +306,7 @@ pub const CHECK_GRID: GeoGrid = GeoGrid {
     west: 391_234.5,
     north: 4_991_876.25,
     cell: 0.5,
+    vertical_epsg: None,
 };
 
 /// A deterministic raster for checking this writer against other readers (the tests and the

@@ -8,9 +8,11 @@
 //! predicted at (and never finer than two fusion voxels, one point each): finer cells would be
 //! mostly empty.
 
+pub mod copc;
 pub mod dsm;
 pub mod grid;
 pub mod gsd;
+pub mod heights;
 pub mod holes;
 pub mod local_frame;
 pub mod ortho;
@@ -20,8 +22,8 @@ use geoff3d_core::utm::UtmZone;
 use geoff3d_core::{Geodetic, Pinhole, Se3};
 use geoff3d_io::cog::{write_cog, GeoGrid, Pixels, Raster};
 use geoff3d_io::ply::PointCloud;
-use geoff3d_io::scene::AltitudeKind;
 use grid::MapGrid;
+pub use heights::{height_reference, Heights, VerticalCrs};
 use holes::HoleFill;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
@@ -62,7 +64,7 @@ pub struct MapInputs<'a> {
     /// The fusion voxel (m).
     pub voxel: f64,
     /// What the heights are measured from (the scene's altitude reference), for the report.
-    pub heights: &'a str,
+    pub heights: &'a Heights,
 }
 
 /// What `dsm.tif` holds.
@@ -86,34 +88,9 @@ pub struct DsmReport {
     pub bytes: u64,
     /// What the heights are measured from.
     pub heights: String,
-}
-
-/// What the heights of a scene's maps are measured from, from its views' altitude sources
-/// (the same for every view, or the maps' datum is unknown).
-pub fn height_reference(kinds: impl Iterator<Item = Option<AltitudeKind>>) -> String {
-    let mut kinds = kinds.peekable();
-    let first = kinds.peek().copied().flatten();
-    let same = kinds.all(|k| k == first);
-    match (same, first) {
-        (true, Some(AltitudeKind::Ellipsoidal)) => "WGS 84 ellipsoidal height (m)".into(),
-        (true, Some(AltitudeKind::Amsl)) => {
-            "height above mean sea level (orthometric, on the source's geoid) (m)".into()
-        }
-        (true, Some(AltitudeKind::Barometric)) => {
-            "barometric altitude of the drone (nominal take-off height plus climb), not a \
-             geodetic height (m)"
-                .into()
-        }
-        (true, Some(AltitudeKind::Unknown)) => {
-            "EXIF GPS altitude: nominally above sea level, vertical datum not stated (m)".into()
-        }
-        (true, Some(AltitudeKind::Local)) => {
-            "the scene origin's height (scene.json, datum not stated there) plus the local up \
-             axis (m)"
-                .into()
-        }
-        _ => "unknown: the views' altitude sources differ or are not recorded".into(),
-    }
+    /// The vertical CRS recorded in the GeoTIFF keys (EPSG code), when known.
+    #[serde(default)]
+    pub vertical_epsg: Option<u16>,
 }
 
 /// The cell size: the user's, else 2 × the median GSD but at least one fusion voxel, rounded up
@@ -175,11 +152,13 @@ pub struct OrthoReport {
     pub bytes: u64,
 }
 
-/// A map on `grid` in `zone` as a Cloud-Optimized GeoTIFF.
+/// A map on `grid` in `zone` as a Cloud-Optimized GeoTIFF; `vertical`: the CRS of its values
+/// when they are heights.
 fn write_map(
     path: &Path,
     grid: &MapGrid,
     zone: UtmZone,
+    vertical: Option<VerticalCrs>,
     pixels: Pixels,
 ) -> Result<geoff3d_io::cog::CogSummary, SlrfError> {
     let georef = GeoGrid {
@@ -187,6 +166,7 @@ fn write_map(
         west: grid.west,
         north: grid.north,
         cell: grid.cell,
+        vertical_epsg: vertical.map(VerticalCrs::geotiff_code),
     };
     let raster = Raster {
         width: grid.width,
@@ -220,7 +200,8 @@ pub fn write_dsm(
         values: values.clone(),
         nodata: dsm::NODATA,
     };
-    let summary = write_map(&out_dir.join(file), &grid, zone, pixels)?;
+    let vertical = inputs.heights.vertical;
+    let summary = write_map(&out_dir.join(file), &grid, zone, vertical, pixels)?;
     let report = DsmReport {
         file: file.into(),
         epsg: zone.epsg(),
@@ -235,7 +216,8 @@ pub fn write_dsm(
         nodata: dsm::NODATA,
         overviews: summary.levels.len() - 1,
         bytes: summary.bytes,
-        heights: inputs.heights.to_string(),
+        heights: inputs.heights.text.clone(),
+        vertical_epsg: vertical.map(VerticalCrs::geotiff_code),
     };
     Ok(DsmMap {
         grid,
@@ -298,6 +280,7 @@ pub fn write_orthophoto(
         &out_dir.join(file),
         &grid,
         dsm.zone,
+        None,
         Pixels::Rgba8 { pixels },
     )?;
     Ok(OrthoReport {

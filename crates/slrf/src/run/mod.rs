@@ -78,6 +78,13 @@ pub struct RunSettings {
     /// The maps (DSM) of georeferenced runs; `None`: no rasters.
     #[serde(default)]
     pub maps: Option<crate::maps::MapSettings>,
+    /// Write points.copc.laz beside points.laz (georeferenced runs).
+    #[serde(default = "yes")]
+    pub copc: bool,
+}
+
+fn yes() -> bool {
+    true
 }
 
 impl Default for RunSettings {
@@ -101,6 +108,7 @@ impl RunSettings {
             fusion: FusionSettings::default(),
             colmap_max_points: 100_000,
             maps: Some(crate::maps::MapSettings::default()),
+            copc: true,
         }
     }
 }
@@ -622,6 +630,7 @@ pub fn reconstruct(
 
     progress(&Progress::Stage("export"));
     let t0 = Instant::now();
+    let heights = outputs::run_heights(req);
     let outputs::Exported {
         mut written,
         cameras: cams,
@@ -632,23 +641,38 @@ pub fn reconstruct(
         &store,
         &aligned.final_,
         &cloud,
+        &heights,
         &mut notes,
     )?;
     timings.export = t0.elapsed().as_secs_f64();
 
+    if req.settings.copc && utm.is_some() {
+        progress(&Progress::Stage("copc"));
+    }
+    let t0 = Instant::now();
+    written.copc = outputs::write_copc(req, &cloud, utm.as_deref(), &heights, &mut notes);
+    written
+        .files
+        .extend(written.copc.iter().map(|c| c.file.clone()));
+    timings.copc = t0.elapsed().as_secs_f64();
+
     if req.settings.maps.is_some() {
         progress(&Progress::Stage("maps"));
     }
-    let maps = outputs::write_maps(req, &cams, &cloud, utm, voxel, &mut notes);
+    let maps = outputs::write_maps(req, &cams, &cloud, utm, voxel, &heights, &mut notes);
     (written.dsm, written.ortho) = (maps.dsm, maps.ortho);
     let map_files = written.dsm.iter().map(|d| d.file.clone());
     written
         .files
         .extend(map_files.chain(written.ortho.iter().map(|o| o.file.clone())));
     (timings.dsm, timings.orthophoto) = (maps.dsm_s, maps.ortho_s);
+    // The page is written from report.json, which lists it among the files.
+    written
+        .files
+        .push(crate::report_html::REPORT_HTML.to_string());
     timings.run_total = t_all.elapsed().as_secs_f64();
 
-    let report = report::build(report::ReportParts {
+    let mut report = report::build(report::ReportParts {
         req,
         fingerprint: &fp,
         inferred: &inferred,
@@ -661,7 +685,17 @@ pub fn reconstruct(
         timings,
         notes,
     });
-    report::write(&req.out.join("report.json"), &report)?;
+    let report_path = req.out.join("report.json");
+    report::write(&report_path, &report)?;
+    // A page that cannot be made is a note, not a lost run (`geoff3d export report` remakes it).
+    if let Err(e) = crate::report_html::write_report_html(req.out, Some(req.scene)) {
+        report
+            .outputs
+            .files
+            .retain(|f| f != crate::report_html::REPORT_HTML);
+        report.notes.push(format!("report.html not written: {e}"));
+        report::write(&report_path, &report)?;
+    }
     Ok(report)
 }
 

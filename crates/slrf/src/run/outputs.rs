@@ -1,10 +1,12 @@
-//! The output files of a run (DESIGN.md): `points.ply`, `points.laz` (UTM, georeferenced
-//! scenes only), `cameras.json`, the COLMAP text model `sparse/0/`, `plan.json`.
+//! The output files of a run (DESIGN.md): `points.ply`, `points.laz` and `points.copc.laz`
+//! (UTM, georeferenced scenes only), `cameras.json`, the COLMAP text model `sparse/0/`,
+//! `plan.json`; then the maps.
 
 use super::infer::{ChunkOutcome, ChunkStatus};
 use super::store::ChunkStore;
 use super::RunRequest;
 use crate::error::SlrfError;
+use crate::maps::heights::{las_wkt, Heights};
 use geoff3d_core::rng::{choose_sorted, rng_for, Stage};
 use geoff3d_core::{Pinhole, Se3, Sim3};
 use geoff3d_io::cameras_json::{write_cameras_json, CameraRecord, CamerasJson};
@@ -20,6 +22,12 @@ pub struct Written {
     /// EPSG code of `points.laz`, when written.
     pub laz_epsg: Option<u32>,
     pub colmap_points: usize,
+    /// What the heights of the georeferenced outputs are measured from.
+    #[serde(default)]
+    pub heights: Option<crate::maps::heights::HeightsReport>,
+    /// `points.copc.laz`, when written.
+    #[serde(default)]
+    pub copc: Option<crate::maps::copc::CopcReport>,
     /// `dsm.tif`, when written.
     #[serde(default)]
     pub dsm: Option<crate::maps::DsmReport>,
@@ -133,6 +141,7 @@ pub fn write_outputs(
     store: &ChunkStore,
     transforms: &[Sim3],
     cloud: &PointCloud,
+    heights: &Heights,
     notes: &mut Vec<String>,
 ) -> Result<Exported, SlrfError> {
     let out = req.out;
@@ -148,8 +157,9 @@ pub fn write_outputs(
                 let path = out.join("points.laz");
                 geoff3d_io::las::cloud_to_utm(&path, cloud, origin).and_then(|(zone, points)| {
                     let colors = cloud.colors.as_deref();
+                    let wkt = las_wkt(zone, heights.vertical);
                     let written =
-                        geoff3d_io::las::write_las_utm_points(&path, &points, colors, zone);
+                        geoff3d_io::las::write_las_utm_points(&path, &points, colors, &wkt);
                     utm = Some(points);
                     written.map(|()| Some(zone))
                 })
@@ -206,6 +216,12 @@ pub fn write_outputs(
         cameras: cams.len(),
         laz_epsg,
         colmap_points,
+        heights: req
+            .scene
+            .frame
+            .origin()
+            .map(|_| crate::maps::heights::HeightsReport::from(heights)),
+        copc: None,
         dsm: None,
         ortho: None,
     };
@@ -236,6 +252,39 @@ pub struct MapsWritten {
     pub ortho_s: f64,
 }
 
+/// What the heights of the run's outputs are, from its used views' altitude sources.
+pub fn run_heights(req: &RunRequest) -> Heights {
+    crate::maps::height_reference(
+        req.scene
+            .views
+            .iter()
+            .filter(|v| v.excluded.is_none())
+            .map(|v| v.altitude_kind),
+    )
+}
+
+/// `points.copc.laz` of a georeferenced run (`utm`: the cloud as written to points.laz). One
+/// that cannot be written is a note: `geoff3d export copc` can make it again.
+pub fn write_copc(
+    req: &RunRequest,
+    cloud: &PointCloud,
+    utm: Option<&[[f64; 3]]>,
+    heights: &Heights,
+    notes: &mut Vec<String>,
+) -> Option<crate::maps::copc::CopcReport> {
+    let origin = req.scene.frame.origin()?;
+    if !req.settings.copc || cloud.is_empty() {
+        return None;
+    }
+    match crate::maps::copc::write_point_copc(req.out, cloud, utm, origin, heights) {
+        Ok(r) => Some(r),
+        Err(e) => {
+            notes.push(format!("points.copc.laz not written: {e}"));
+            None
+        }
+    }
+}
+
 /// The maps of a georeferenced run with maps enabled. A map that cannot be made is a note,
 /// not a failed run: the cloud and cameras are already on disk, and `geoff3d export` can make
 /// it again with other settings.
@@ -245,6 +294,7 @@ pub fn write_maps(
     cloud: &PointCloud,
     utm: Option<Vec<[f64; 3]>>,
     voxel: f64,
+    heights: &Heights,
     notes: &mut Vec<String>,
 ) -> MapsWritten {
     let Some(settings) = req.settings.maps else {
@@ -256,20 +306,13 @@ pub fn write_maps(
     };
     let t0 = std::time::Instant::now();
     let cameras: Vec<(Se3, Pinhole)> = cams.iter().map(|(_, p, k, _)| (*p, *k)).collect();
-    let heights = crate::maps::height_reference(
-        req.scene
-            .views
-            .iter()
-            .filter(|v| v.excluded.is_none())
-            .map(|v| v.altitude_kind),
-    );
     let inputs = crate::maps::MapInputs {
         cloud,
         utm,
         cameras: &cameras,
         origin,
         voxel,
-        heights: &heights,
+        heights,
     };
     let dsm = match crate::maps::write_dsm(req.out, inputs, &settings) {
         Ok(d) => d,

@@ -27,6 +27,9 @@ pub struct Timings {
     pub alignment: f64,
     pub fusion: f64,
     pub export: f64,
+    /// points.copc.laz.
+    #[serde(default)]
+    pub copc: f64,
     /// The DSM, and the orthophoto (its images' decoding included).
     #[serde(default)]
     pub dsm: f64,
