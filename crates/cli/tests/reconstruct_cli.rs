@@ -44,9 +44,10 @@ fn reconstruct(scene: &Path, out: &Path, extra: &[&str]) -> Output {
         .unwrap()
 }
 
-const OUTPUTS: [&str; 9] = [
+const OUTPUTS: [&str; 10] = [
     "points.ply",
     "points.laz",
+    "points.copc.laz",
     "dsm.tif",
     "orthophoto.tif",
     "cameras.json",
