@@ -10,6 +10,7 @@ Usage (from the repository root, with a venv that has open3d-cpu and numpy):
     .venv-oracle/bin/python scripts/eval_bench.py [--workdir eval-bench-work]
 Without Open3D the Open3D column is skipped.
 """
+
 import argparse
 import os
 import re
@@ -26,8 +27,10 @@ def terrain(rng, n, half):
 
 
 def write_ply(path, pts):
-    header = f"ply\nformat binary_little_endian 1.0\nelement vertex {len(pts)}\n" \
-             "property double x\nproperty double y\nproperty double z\nend_header\n"
+    header = (
+        f"ply\nformat binary_little_endian 1.0\nelement vertex {len(pts)}\n"
+        "property double x\nproperty double y\nproperty double z\nend_header\n"
+    )
     with open(path, "wb") as f:
         f.write(header.encode())
         f.write(np.ascontiguousarray(pts, dtype="<f8").tobytes())
@@ -57,16 +60,26 @@ def main():
             t0 = time.perf_counter()
             d = np.asarray(p.compute_point_cloud_distance(g))
             times.append(time.perf_counter() - t0)
-        print(f"open3d {o3d.__version__} compute_point_cloud_distance 1M x 1M: "
-              f"median {np.median(times):.3f} s (min {min(times):.3f} s, {args.repeats} runs), mean d {d.mean():.6f}")
+        print(
+            f"open3d {o3d.__version__} compute_point_cloud_distance 1M x 1M: "
+            f"median {np.median(times):.3f} s (min {min(times):.3f} s, {args.repeats} runs), mean d {d.mean():.6f}"
+        )
     except ImportError:
         print("open3d not installed: Open3D column skipped")
 
     env = dict(os.environ, GEOFF3D_BENCH_PRED=pred_path, GEOFF3D_BENCH_GT=gt_path)
-    out = subprocess.run(["cargo", "bench", "-p", "geoff3d-eval", "--bench", "nn_distances"],
-                         env=env, capture_output=True, text=True, check=True).stdout
+    out = subprocess.run(
+        ["cargo", "bench", "-p", "geoff3d-eval", "--bench", "nn_distances"],
+        env=env,
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout
     m = re.search(r"time:\s+\[([^\]]+)\]", out)
-    print("geoff3d nn_distances 1M x 1M (criterion [low median high]):", m.group(1) if m else out)
+    print(
+        "geoff3d nn_distances 1M x 1M (criterion [low median high]):",
+        m.group(1) if m else out,
+    )
 
     # End to end: geoff3d eval --align paper on 300k / 300k (a shifted, scaled, noisy copy).
     pred3 = terrain(rng, 300_000, 300.0) * 1.01 + np.array([1.0, -2.0, 0.5])
@@ -76,14 +89,32 @@ def main():
     g3 = os.path.join(args.workdir, "gt_300k.ply")
     write_ply(p3, pred3)
     write_ply(g3, gt3)
-    binary = os.path.join(os.environ.get("CARGO_TARGET_DIR", "target"), "release", "geoff3d")
+    binary = os.path.join(
+        os.environ.get("CARGO_TARGET_DIR", "target"), "release", "geoff3d"
+    )
     times = []
     for _ in range(3):
         t0 = time.perf_counter()
-        subprocess.run([binary, "eval", "--pred-points", p3, "--gt-points", g3, "--align", "paper",
-                        "--out", os.path.join(args.workdir, "metrics.json")], check=True, capture_output=True)
+        subprocess.run(
+            [
+                binary,
+                "eval",
+                "--pred-points",
+                p3,
+                "--gt-points",
+                g3,
+                "--align",
+                "paper",
+                "--out",
+                os.path.join(args.workdir, "metrics.json"),
+            ],
+            check=True,
+            capture_output=True,
+        )
         times.append(time.perf_counter() - t0)
-    print(f"geoff3d eval --align paper 300k/300k: median {np.median(times):.2f} s (runs {', '.join(f'{t:.2f}' for t in times)})")
+    print(
+        f"geoff3d eval --align paper 300k/300k: median {np.median(times):.2f} s (runs {', '.join(f'{t:.2f}' for t in times)})"
+    )
 
 
 if __name__ == "__main__":

@@ -14,6 +14,7 @@ Writes:
   traj_gt.tum, traj_pred.tum   two trajectories (TUM format), pred = similarity + noise
   traj_reference.json  `evo_ape tum traj_gt.tum traj_pred.tum --align --correct_scale` statistics
 """
+
 import json
 import os
 import subprocess
@@ -24,7 +25,14 @@ import zipfile
 import numpy as np
 import open3d as o3d
 
-OUT = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "crates", "eval", "tests", "fixtures")
+OUT = os.path.join(
+    os.path.dirname(os.path.abspath(__file__)),
+    "..",
+    "crates",
+    "eval",
+    "tests",
+    "fixtures",
+)
 TAUS = [0.5, 1.0, 2.0, 5.0]
 
 
@@ -124,13 +132,27 @@ def trajectories(rng):
     with tempfile.TemporaryDirectory() as tmp:
         zpath = os.path.join(tmp, "ape.zip")
         evo_ape = os.path.join(os.path.dirname(sys.executable), "evo_ape")
-        subprocess.run([evo_ape, "tum", gt_path, pred_path, "--align", "--correct_scale", "--save_results", zpath],
-                       check=True, capture_output=True)
+        subprocess.run(
+            [
+                evo_ape,
+                "tum",
+                gt_path,
+                pred_path,
+                "--align",
+                "--correct_scale",
+                "--save_results",
+                zpath,
+            ],
+            check=True,
+            capture_output=True,
+        )
         with zipfile.ZipFile(zpath) as z:
             stats = json.loads(z.read("stats.json"))
     import evo
 
-    stats["generator"] = f"evo {evo.__version__}: evo_ape tum traj_gt.tum traj_pred.tum --align --correct_scale"
+    stats["generator"] = (
+        f"evo {evo.__version__}: evo_ape tum traj_gt.tum traj_pred.tum --align --correct_scale"
+    )
     with open(os.path.join(OUT, "traj_reference.json"), "w") as f:
         json.dump(stats, f, indent=1)
 

@@ -9,6 +9,7 @@ machine at hand. Run it by hand, never in CI:
     python3 -m venv .venv-peer && .venv-peer/bin/pip install numpy
     OPENBLAS_NUM_THREADS=2 .venv-peer/bin/python scripts/gemm_peer.py 522x1024x4096 522x4096x1024
 """
+
 import sys
 import time
 
@@ -30,7 +31,9 @@ def main():
             x @ w.T
             times.append(time.perf_counter() - t)
         median = sorted(times)[3]
-        print(f"| gemm_{shape} | median {median * 1e3:.2f} ms | {2 * m * k * n / median / 1e9:.1f} GFLOP/s |")
+        print(
+            f"| gemm_{shape} | median {median * 1e3:.2f} ms | {2 * m * k * n / median / 1e9:.1f} GFLOP/s |"
+        )
 
 
 if __name__ == "__main__":

@@ -10,12 +10,9 @@ One-off, from the repository root, in a scratch virtual environment:
     target/oracle-venv/bin/python scripts/make_cog_gdal_fixture.py
 """
 
-import hashlib
 import json
 import os
 import pathlib
-import subprocess
-import tempfile
 
 # GDAL hides a GeoTIFF's vertical CRS unless asked (its default, for older readers); ask, so
 # the answers say what a vertical-aware client (QGIS, PDAL) sees.
@@ -25,6 +22,8 @@ import numpy as np
 import pyproj
 import rasterio
 from rio_cogeo.cogeo import cog_validate
+
+from check_files import check_files, sha256
 
 OUT = pathlib.Path("crates/io/tests/fixtures/cog_gdal.json")
 
@@ -46,28 +45,13 @@ def crs_answers(crs):
     }
 
 
-with tempfile.TemporaryDirectory() as tmp:
-    subprocess.run(
-        [
-            "cargo",
-            "run",
-            "--release",
-            "-q",
-            "-p",
-            "geoff3d-io",
-            "--example",
-            "cog_check_files",
-            "--",
-            tmp,
-        ],
-        check=True,
-    )
+with check_files("cog_check_files") as tmp:
     answers = {
         "gdal_version": rasterio.__gdal_version__,
         "rasterio_version": rasterio.__version__,
         "files": {},
     }
-    for path in sorted(pathlib.Path(tmp).glob("*.tif")):
+    for path in sorted(tmp.glob("*.tif")):
         with rasterio.open(path) as ds:
             band = ds.read(1, masked=True)
             if ds.count == 4:
@@ -80,7 +64,7 @@ with tempfile.TemporaryDirectory() as tmp:
                 "cog_valid": valid_cog,
                 "cog_errors": cog_errors,
                 "cog_warnings": cog_warnings,
-                "sha256": hashlib.sha256(path.read_bytes()).hexdigest(),
+                "sha256": sha256(path),
                 **crs_answers(ds.crs),
                 "crs_name": ds.crs.to_dict().get("proj", "")
                 + " zone "

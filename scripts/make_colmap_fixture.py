@@ -13,6 +13,7 @@ The dump goes to DIR/pycolmap.json: per camera its model name, size and paramete
 its name, camera, cam_from_world rotation matrix and translation and projection centre; per
 point its coordinates and colour; and the pycolmap version.
 """
+
 import json
 import sys
 from pathlib import Path
@@ -49,12 +50,14 @@ def dump(model_dir: Path) -> dict:
         }
     points = []
     for pid, p in sorted(rec.points3D.items()):
-        points.append({
-            "id": int(pid),
-            "xyz": np.asarray(p.xyz).tolist(),
-            "color": [int(c) for c in p.color],
-            "error": float(p.error),
-        })
+        points.append(
+            {
+                "id": int(pid),
+                "xyz": np.asarray(p.xyz).tolist(),
+                "color": [int(c) for c in p.color],
+                "error": float(p.error),
+            }
+        )
     return {
         "pycolmap_version": pycolmap.__version__,
         "num_points3D": rec.num_points3D(),

@@ -12,15 +12,14 @@ One-off, from the repository root, in a scratch virtual environment:
     target/oracle-venv/bin/python scripts/make_copc_laspy_fixture.py
 """
 
-import hashlib
 import json
 import pathlib
-import subprocess
-import tempfile
 from importlib.metadata import version
 
 import laspy
 import numpy as np
+
+from check_files import check_files, sha256
 
 OUT = pathlib.Path("crates/io/tests/fixtures/copc_laspy.json")
 
@@ -34,28 +33,13 @@ def sums(points):
     return out
 
 
-with tempfile.TemporaryDirectory() as tmp:
-    subprocess.run(
-        [
-            "cargo",
-            "run",
-            "--release",
-            "-q",
-            "-p",
-            "geoff3d-io",
-            "--example",
-            "copc_check_files",
-            "--",
-            tmp,
-        ],
-        check=True,
-    )
+with check_files("copc_check_files") as tmp:
     answers = {
         "laspy_version": version("laspy"),
         "lazrs_version": version("lazrs"),
         "files": {},
     }
-    for path in sorted(pathlib.Path(tmp).glob("*.copc.laz")):
+    for path in sorted(tmp.glob("*.copc.laz")):
         plain = laspy.read(path)
         h = plain.header
         with laspy.CopcReader.open(path) as reader:
@@ -100,7 +84,7 @@ with tempfile.TemporaryDirectory() as tmp:
                 & (plain.y <= box.maxs[1])
             )
         answers["files"][path.name] = {
-            "sha256": hashlib.sha256(path.read_bytes()).hexdigest(),
+            "sha256": sha256(path),
             "version": str(h.version),
             "point_format": h.point_format.id,
             "point_count": h.point_count,

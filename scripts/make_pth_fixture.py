@@ -21,6 +21,7 @@ Needs a scratch virtual environment with torch, safetensors and numpy (CPU build
     venv-torch/bin/pip install safetensors numpy
     venv-torch/bin/python scripts/make_pth_fixture.py
 """
+
 import collections
 import os
 
@@ -28,7 +29,9 @@ import torch
 from safetensors.torch import load_file
 
 ROOT = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..")
-SRC = os.path.join(ROOT, "..", "shared", "fixtures", "model", "pi3_tiny", "weights.safetensors")
+SRC = os.path.join(
+    ROOT, "..", "shared", "fixtures", "model", "pi3_tiny", "weights.safetensors"
+)
 OUT = os.path.join(ROOT, "crates", "model", "tests", "fixtures")
 LIMIT = 2_000_000  # bytes per checkpoint file kept in the repository
 
@@ -46,7 +49,11 @@ def main():
     # `_metadata` attribute of the OrderedDict, which a reader must skip.
     state._metadata = collections.OrderedDict([("", {"version": 1})])
     paths = {
-        "pi3_tiny_model_key.pth": {"model": state, "epoch": 3, "args": {"lr": 1e-4, "img_size": 518}},
+        "pi3_tiny_model_key.pth": {
+            "model": state,
+            "epoch": 3,
+            "args": {"lr": 1e-4, "img_size": 518},
+        },
         "pi3_tiny_bare.pth": state,
         # No state dict at all: the loader must say so instead of reporting every key missing.
         "no_state_dict.pth": {"epoch": 3, "args": {"lr": 1e-4}},

@@ -139,45 +139,35 @@ fn anchored_run_is_georeferenced_and_complete() {
 fn dsm_accuracy(r: &RunReport, out: &Path) -> geoff3d_synth::surface_truth::DsmAccuracy {
     let dsm = r.outputs.dsm.as_ref().expect("dsm.tif written");
     assert!(r.outputs.files.contains(&"dsm.tif".to_string()));
-    let (grid, raster) = geoff3d_io::cog::read_geotiff(&out.join("dsm.tif")).unwrap();
+    let truth = geoff3d_synth::plan_scene(&synth_options()).unwrap();
+    let cams: Vec<_> = truth.poses.iter().map(|p| (*p, truth.intrinsics)).collect();
+    let (grid, acc) = geoff3d_synth::surface_truth::dsm_file_accuracy(
+        &truth.world,
+        truth.origin,
+        &cams,
+        &out.join("dsm.tif"),
+    )
+    .unwrap();
     assert_eq!(
         (grid.epsg, grid.cell, grid.west, grid.north),
         (dsm.epsg, dsm.resolution_m, dsm.west, dsm.north)
     );
-    let geoff3d_io::cog::Pixels::Float32 { values, nodata } = raster.pixels else {
-        panic!("float DSM")
-    };
-    let truth = geoff3d_synth::plan_scene(&synth_options()).unwrap();
-    let cams: Vec<_> = truth.poses.iter().map(|p| (*p, truth.intrinsics)).collect();
-    geoff3d_synth::surface_truth::dsm_accuracy(
-        &truth.world,
-        truth.origin,
-        &cams,
-        &grid,
-        &values,
-        raster.width,
-        nodata,
-    )
+    acc
 }
 
 /// The orthophoto read back from orthophoto.tif against the scene's orthographic render:
 /// (PSNR dB, fraction of the render's cells covered).
 fn ortho_psnr(r: &RunReport, out: &Path) -> (f64, f64) {
     let ortho = r.outputs.ortho.as_ref().expect("orthophoto.tif written");
-    let (grid, raster) = geoff3d_io::cog::read_geotiff(&out.join("orthophoto.tif")).unwrap();
-    assert_eq!((grid.epsg, grid.cell), (ortho.epsg, ortho.resolution_m));
-    let geoff3d_io::cog::Pixels::Rgba8 { pixels } = raster.pixels else {
-        panic!("RGBA orthophoto")
-    };
     let truth = geoff3d_synth::plan_scene(&synth_options()).unwrap();
-    let render = geoff3d_synth::surface_truth::orthographic_render(
+    let (grid, psnr, covered) = geoff3d_synth::surface_truth::ortho_file_psnr(
         &truth.world,
         truth.origin,
-        &grid,
-        raster.width,
-        raster.height,
-    );
-    geoff3d_synth::surface_truth::ortho_psnr(&pixels, &render)
+        &out.join("orthophoto.tif"),
+    )
+    .unwrap();
+    assert_eq!((grid.epsg, grid.cell), (ortho.epsg, ortho.resolution_m));
+    (psnr, covered)
 }
 
 #[test]

@@ -191,17 +191,23 @@ impl Profile {
         Ok(p)
     }
 
-    /// `anchored`, `free`, or the path of a TOML file.
+    /// `anchored`, `free`, `exact` (anchored without any error: the ground truth), or the
+    /// path of a TOML file.
     pub fn load(spec: &str) -> Result<Profile, SynthError> {
         match spec {
             "anchored" => Ok(Self::anchored()),
             "free" => Ok(Self::free()),
+            "exact" => {
+                let mut p = Self::anchored().without_errors();
+                p.name = "exact".into();
+                Ok(p)
+            }
             path => {
                 let p = Path::new(path);
                 if !p.is_file() {
                     return Err(SynthError::Profile {
                         source_name: path.to_string(),
-                        message: "not a built-in profile (`anchored`, `free`) and no such profile \
+                        message: "not a built-in profile (`anchored`, `free`, `exact`) and no such profile \
                                   file (a TOML file with the error terms, see docs/synthetic.md)"
                             .into(),
                     });

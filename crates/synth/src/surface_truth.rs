@@ -140,3 +140,34 @@ pub fn ortho_psnr(ortho: &[[u8; 4]], truth: &[Option<[u8; 3]>]) -> (f64, f64) {
         n as f64 / 3.0 / hits.max(1) as f64,
     )
 }
+
+/// A DSM GeoTIFF (Float32 with nodata) read back and scored by [`dsm_accuracy`]; with its grid.
+pub fn dsm_file_accuracy(
+    world: &World,
+    origin: Geodetic,
+    cameras: &[(Se3, Pinhole)],
+    path: &std::path::Path,
+) -> Result<(GeoGrid, DsmAccuracy), crate::SynthError> {
+    let (grid, raster) = geoff3d_io::cog::read_geotiff(path)?;
+    let geoff3d_io::cog::Pixels::Float32 { values, nodata } = raster.pixels else {
+        return Err(geoff3d_io::IoError::format(path, "not a Float32 DSM").into());
+    };
+    let acc = dsm_accuracy(world, origin, cameras, &grid, &values, raster.width, nodata);
+    Ok((grid, acc))
+}
+
+/// An orthophoto GeoTIFF (RGBA) read back and scored by [`ortho_psnr`] against the
+/// [`orthographic_render`] on its grid: its grid, the PSNR (dB) and the render's cells covered.
+pub fn ortho_file_psnr(
+    world: &World,
+    origin: Geodetic,
+    path: &std::path::Path,
+) -> Result<(GeoGrid, f64, f64), crate::SynthError> {
+    let (grid, raster) = geoff3d_io::cog::read_geotiff(path)?;
+    let geoff3d_io::cog::Pixels::Rgba8 { pixels } = raster.pixels else {
+        return Err(geoff3d_io::IoError::format(path, "not an RGBA orthophoto").into());
+    };
+    let render = orthographic_render(world, origin, &grid, raster.width, raster.height);
+    let (psnr, covered) = ortho_psnr(&pixels, &render);
+    Ok((grid, psnr, covered))
+}

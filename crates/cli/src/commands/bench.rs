@@ -12,6 +12,8 @@ pub enum BenchCommand {
     Ablation(crate::commands::bench_slrf::AblationArgs),
     /// The whole pipeline on a large simulated survey: time per stage and peak RSS.
     Scale(crate::commands::bench_slrf::ScaleArgs),
+    /// The DSM and orthophoto against a simulated scene's exact surface at two GSDs.
+    Maps(crate::commands::bench_maps::MapsBenchArgs),
     /// Every file parser under a seeded mutation fuzzer for a fixed budget (zero panics).
     Fuzz(crate::commands::bench_fuzz::FuzzArgs),
     /// Time the planner (footprints, tree, seams, order) on synthetic lawnmower grids.
@@ -33,6 +35,7 @@ pub fn run(cmd: BenchCommand) -> Result<()> {
         BenchCommand::Ablation(a) => crate::commands::bench_slrf::ablation(a),
         BenchCommand::Scale(a) => crate::commands::bench_slrf::scale(a),
         BenchCommand::Fuzz(a) => crate::commands::bench_fuzz::fuzz(a),
+        BenchCommand::Maps(a) => crate::commands::bench_maps::run(a),
         BenchCommand::Plan {
             views,
             repeat,

@@ -297,6 +297,11 @@ pub fn scale(args: ScaleArgs) -> Result<()> {
         "Whole pipeline on a SIMULATED block survey: {} views at {}×{}, predictor {}, voxel {}",
         args.views, args.width, args.height, args.predictor, args.voxel
     );
+    println!(
+        "CPU: {} ({} threads)",
+        cpu_model(),
+        std::thread::available_parallelism().map_or(0, |n| n.get())
+    );
     println!();
     println!("| stage | seconds | share |");
     println!("|---|---:|---:|");
@@ -319,11 +324,17 @@ pub fn scale(args: ScaleArgs) -> Result<()> {
     row("post-alignment + global alignment", f("alignment"));
     row("fusion", f("fusion"));
     row("export (PLY, LAZ, cameras, COLMAP)", f("export"));
+    row("COPC (points.copc.laz)", f("copc"));
     row("maps: DSM", f("dsm"));
     row("maps: orthophoto (images decoded)", f("orthophoto"));
     row("process wall time", wall);
     let non_predictor = wall - predictor;
     println!();
+    println!(
+        "COPC + DSM + orthophoto: {:.1} s, {:.2}× the export",
+        f("copc") + f("dsm") + f("orthophoto"),
+        (f("copc") + f("dsm") + f("orthophoto")) / f("export")
+    );
     println!(
         "everything except the predictor: {non_predictor:.1} s ({:.1}% of the wall time); peak RSS {:.2} GiB; {} chunks, {} fused points",
         100.0 * non_predictor / wall,
@@ -338,4 +349,18 @@ pub fn scale(args: ScaleArgs) -> Result<()> {
         );
     }
     Ok(())
+}
+
+/// The CPU's model name (Linux /proc/cpuinfo), for benchmark tables: timings from different
+/// machines are not comparable.
+fn cpu_model() -> String {
+    std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|t| {
+            t.lines()
+                .find(|l| l.starts_with("model name"))
+                .and_then(|l| l.split(':').nth(1))
+                .map(|m| m.trim().to_string())
+        })
+        .unwrap_or_else(|| "unknown CPU".into())
 }

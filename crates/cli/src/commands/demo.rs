@@ -152,6 +152,12 @@ pub fn run(args: DemoArgs) -> Result<()> {
         println!("    {key:<20} {v:>10.4} {unit}");
     }
     println!("    (all metrics: {})", rec.join("metrics.json").display());
+    if rec.join("report.html").is_file() {
+        println!(
+            "    the run's page, with these metrics: {} (open it in a browser)",
+            rec.join("report.html").display()
+        );
+    }
     let plan: Plan = serde_json::from_str(&std::fs::read_to_string(rec.join("plan.json"))?)?;
     for p in save_pictures(&rec, &plan)? {
         println!("    wrote {}", p.display());

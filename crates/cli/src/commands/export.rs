@@ -171,15 +171,28 @@ fn run_heights(report: &serde_json::Value) -> Heights {
     )
 }
 
-/// Make RUN_DIR/points.copc.laz from the run's fused cloud and record it in report.json.
-pub fn export_copc(dir: &Path) -> Result<CopcReport> {
-    let cams = geoff3d_io::cameras_json::read_cameras_json(&dir.join("cameras.json"))?;
+/// The run's cameras.json and its geodetic origin; `what` needs one (named in the error).
+fn georeferenced_cameras(
+    dir: &Path,
+    what: &str,
+) -> Result<(
+    geoff3d_io::cameras_json::CamerasJson,
+    geoff3d_core::Geodetic,
+)> {
+    let path = dir.join("cameras.json");
+    let cams = geoff3d_io::cameras_json::read_cameras_json(&path)?;
     let Some(origin) = cams.frame.origin() else {
         bail!(
-            "{}: the run's frame is local (no geodetic origin): COPC needs a georeferenced scene",
-            dir.join("cameras.json").display()
+            "{}: the run's frame is local (no geodetic origin): {what} needs a georeferenced scene",
+            path.display()
         );
     };
+    Ok((cams, origin))
+}
+
+/// Make RUN_DIR/points.copc.laz from the run's fused cloud and record it in report.json.
+pub fn export_copc(dir: &Path) -> Result<CopcReport> {
+    let (_, origin) = georeferenced_cameras(dir, "COPC")?;
     let (mut report, report_path) = read_report(dir)?;
     let cloud = geoff3d_io::ply::read_ply(&dir.join("points.ply"))?;
     let copc = write_point_copc(dir, &cloud, None, origin, &run_heights(&report))?;
@@ -212,13 +225,7 @@ pub fn describe_ortho(dir: &Path, r: &OrthoReport) -> String {
 pub fn export_ortho(args: &OrthoArgs) -> Result<OrthoReport> {
     let dir = &args.run_dir;
     let (mut report, report_path) = read_report(dir)?;
-    let cams = geoff3d_io::cameras_json::read_cameras_json(&dir.join("cameras.json"))?;
-    let Some(origin) = cams.frame.origin() else {
-        bail!(
-            "{}: the run's frame is local: no orthophoto",
-            dir.join("cameras.json").display()
-        );
-    };
+    let (cams, origin) = georeferenced_cameras(dir, "an orthophoto")?;
     let dsm_path = dir.join("dsm.tif");
     if !dsm_path.exists() {
         bail!(
@@ -338,13 +345,7 @@ pub fn describe(dir: &Path, r: &DsmReport) -> String {
 
 /// Make RUN_DIR/dsm.tif from the run's outputs and record it in report.json.
 pub fn export_dsm(dir: &Path, settings: &MapSettings) -> Result<DsmReport> {
-    let cams = geoff3d_io::cameras_json::read_cameras_json(&dir.join("cameras.json"))?;
-    let Some(origin) = cams.frame.origin() else {
-        bail!(
-            "{}: the run's frame is local (no geodetic origin): a map needs a georeferenced scene",
-            dir.join("cameras.json").display()
-        );
-    };
+    let (cams, origin) = georeferenced_cameras(dir, "a map")?;
     let (mut report, report_path) = read_report(dir)?;
     let voxel = report["voxel_m"].as_f64().with_context(|| {
         format!(

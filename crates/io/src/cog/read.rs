@@ -12,14 +12,22 @@ const PROJECTED_CS_TYPE: u16 = 3072;
 const VERTICAL_CS_TYPE: u16 = 4096;
 const GDAL_NODATA: u16 = 42113;
 
+type FileDecoder = Decoder<std::io::BufReader<std::fs::File>>;
+
+/// A decoder on the file's first image; the maps' sizes are bounded by their writer, not by
+/// the decoder's default limits.
+fn open(path: &Path) -> Result<FileDecoder> {
+    let file = std::fs::File::open(path).map_err(|e| IoError::io(path, e))?;
+    Ok(Decoder::new(std::io::BufReader::new(file))
+        .map_err(|e| IoError::format(path, format!("not a readable TIFF: {e}")))?
+        .with_limits(Limits::unlimited()))
+}
+
 /// The full-resolution image of a GeoTIFF: Float32 single band, or 8-bit RGBA.
 pub fn read_geotiff(path: &Path) -> Result<(GeoGrid, Raster)> {
     let fail = |m: String| IoError::format(path, m);
     let tiff_err = |e: tiff::TiffError| fail(format!("not a readable TIFF: {e}"));
-    let file = std::fs::File::open(path).map_err(|e| IoError::io(path, e))?;
-    let mut dec = Decoder::new(std::io::BufReader::new(file))
-        .map_err(tiff_err)?
-        .with_limits(Limits::unlimited());
+    let mut dec = open(path)?;
     let (w, h) = dec.dimensions().map_err(tiff_err)?;
     let tie = dec
         .get_tag_f64_vec(Tag::ModelTiepointTag)
@@ -105,10 +113,7 @@ fn decode<R: std::io::Read + std::io::Seek>(
 pub fn read_geotiff_preview(path: &Path, max_side: usize) -> Result<Raster> {
     let fail = |m: String| IoError::format(path, m);
     let tiff_err = |e: tiff::TiffError| fail(format!("not a readable TIFF: {e}"));
-    let file = std::fs::File::open(path).map_err(|e| IoError::io(path, e))?;
-    let mut dec = Decoder::new(std::io::BufReader::new(file))
-        .map_err(tiff_err)?
-        .with_limits(Limits::unlimited());
+    let mut dec = open(path)?;
     let nodata = dec
         .get_tag_ascii_string(Tag::from_u16_exhaustive(GDAL_NODATA))
         .ok()
