@@ -173,6 +173,19 @@ fn reconstruct_writes_the_maps_and_export_remakes_them() {
     let page = std::fs::read_to_string(bare.join("report.html")).unwrap();
     assert!(page.contains("No maps in this run"));
 
+    // Parallel chunks need level-synchronous propagation.
+    let fail = geoff3d()
+        .arg("reconstruct")
+        .arg(&scene)
+        .arg("--out")
+        .arg(dir.path().join("workers"))
+        .args(["--workers", "2"])
+        .output()
+        .unwrap();
+    assert!(!fail.status.success());
+    let err = String::from_utf8_lossy(&fail.stderr);
+    assert!(err.contains("--propagation-order level"), "{err}");
+
     // An orthophoto needs a DSM; export needs a finished run.
     let fail = geoff3d()
         .args(["export", "ortho"])

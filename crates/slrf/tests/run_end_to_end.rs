@@ -358,3 +358,53 @@ fn a_failed_chunk_is_reported_and_rerun_on_resume() {
     );
     assert_eq!(r.counts.cameras_written, 60);
 }
+
+/// Level-synchronous propagation: a chunk takes depth priors only from chunks of earlier
+/// levels, so running a level's chunks in parallel gives byte-identical outputs for any number
+/// of workers; and the rule is not the sequential one (same-level chunks share no priors).
+#[test]
+fn level_synchronous_propagation_is_the_same_for_every_worker_count() {
+    use geoff3d_slrf::run::levels::{propagation_levels, PropagationOrder};
+    let (scene, plan) = load();
+    let p = SimulatedPredictor::new(&scene, Profile::anchored()).unwrap();
+    let levels = propagation_levels(&plan.chunks);
+    assert!(
+        levels.windows(2).any(|w| w[0] == w[1]),
+        "some level holds several chunks: {levels:?}"
+    );
+    let mut s = RunSettings::with_align(geoff3d_slrf::run::AlignChoice::Ga, 5);
+    s.propagation_order = PropagationOrder::Level;
+    let outputs: Vec<_> = [1, 3]
+        .into_iter()
+        .map(|workers| {
+            s.workers = workers;
+            let dir = tempfile::tempdir().unwrap();
+            let r = run(&scene, &plan, &p, &s, dir.path(), OutputMode::Fresh).unwrap();
+            (r, files_of(dir.path()))
+        })
+        .collect();
+    for ((name, x), (_, y)) in outputs[0].1.iter().zip(&outputs[1].1) {
+        assert!(x == y, "{} differs between 1 and 3 workers", name.display());
+    }
+    // Depth priors: the first chunk none; a chunk only those of its views that chunks of
+    // earlier levels predicted.
+    let all: Vec<Vec<usize>> = plan.chunks.iter().map(|c| c.all_views()).collect();
+    let level_report = &outputs[0].0;
+    for (k, c) in level_report.chunks.iter().enumerate() {
+        let earlier: std::collections::HashSet<usize> = (0..k)
+            .filter(|&j| levels[j] < levels[k])
+            .flat_map(|j| all[j].iter().copied())
+            .collect();
+        let expected = all[k].iter().filter(|v| earlier.contains(v)).count();
+        assert_eq!(c.depth_priors, expected, "chunk {k} (level {})", levels[k]);
+    }
+    let sequential = tempfile::tempdir().unwrap();
+    s.propagation_order = PropagationOrder::Sequential;
+    s.workers = 1;
+    let r = run(&scene, &plan, &p, &s, sequential.path(), OutputMode::Fresh).unwrap();
+    let priors = |r: &RunReport| r.chunks.iter().map(|c| c.depth_priors).sum::<usize>();
+    assert!(
+        priors(&r) > priors(level_report),
+        "sequential gives more priors"
+    );
+}

@@ -5,7 +5,9 @@
 use crate::commands::eval::run_input;
 use crate::commands::flag_defaults;
 use crate::commands::plan::{PipelineArg, PlanOptions};
-use crate::commands::reconstruct::{reconstruct_scene, AlignArg, PerturbArg, RunOptions};
+use crate::commands::reconstruct::{
+    reconstruct_scene, AlignArg, PerturbArg, PropagationOrderArg, RunOptions,
+};
 use crate::commands::synth::generate_with_progress;
 use anyhow::{bail, Context, Result};
 use clap::Args;
@@ -40,6 +42,9 @@ pub struct AblationArgs {
     /// Also write the table here.
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// Only these variants (their row numbers, from 1, comma-separated) [default: all].
+    #[arg(long, value_delimiter = ',')]
+    pub variants: Vec<usize>,
 }
 
 /// One ablation variant.
@@ -48,44 +53,58 @@ struct Variant {
     pipeline: PipelineArg,
     align: AlignArg,
     propagation: bool,
+    level_synchronous: bool,
 }
 
-const VARIANTS: [Variant; 6] = [
+const VARIANTS: [Variant; 7] = [
     Variant {
         name: "(a) temporal + Sim(3)",
         pipeline: PipelineArg::Temporal,
         align: AlignArg::Sim3,
         propagation: false,
+        level_synchronous: false,
     },
     Variant {
         name: "(b) hierarchical + Sim(3)",
         pipeline: PipelineArg::Hierarchical,
         align: AlignArg::Sim3,
         propagation: false,
+        level_synchronous: false,
     },
     Variant {
         name: "(c) + GA-Sim/GA-Rigid",
         pipeline: PipelineArg::Hierarchical,
         align: AlignArg::Ga,
         propagation: false,
+        level_synchronous: false,
     },
     Variant {
         name: "(d) Sim(3) + propagation",
         pipeline: PipelineArg::Hierarchical,
         align: AlignArg::Sim3,
         propagation: true,
+        level_synchronous: false,
     },
     Variant {
         name: "full (GA + propagation)",
         pipeline: PipelineArg::Hierarchical,
         align: AlignArg::Ga,
         propagation: true,
+        level_synchronous: false,
     },
     Variant {
         name: "full, no alignment",
         pipeline: PipelineArg::Hierarchical,
         align: AlignArg::None,
         propagation: true,
+        level_synchronous: false,
+    },
+    Variant {
+        name: "full, level-synchronous propagation",
+        pipeline: PipelineArg::Hierarchical,
+        align: AlignArg::Ga,
+        propagation: true,
+        level_synchronous: true,
     },
 ];
 
@@ -100,11 +119,16 @@ const METRICS: [(&str, &str); 7] = [
 ];
 
 /// `geoff3d reconstruct` defaults with the variant's alignment and propagation.
-fn run_options(seed: u64, align: AlignArg, propagation: bool) -> RunOptions {
+fn run_options(seed: u64, v: &Variant) -> RunOptions {
     RunOptions {
         predictor: "simulated:anchored".into(),
-        align,
-        no_propagation: !propagation,
+        align: v.align,
+        no_propagation: !v.propagation,
+        propagation_order: if v.level_synchronous {
+            PropagationOrderArg::Level
+        } else {
+            PropagationOrderArg::Sequential
+        },
         seed,
         perturb: Some(PerturbArg::Paper),
         ..flag_defaults()
@@ -154,6 +178,17 @@ pub fn ablation(args: AblationArgs) -> Result<()> {
             args.seeds.len()
         );
     }
+    if let Some(bad) = args
+        .variants
+        .iter()
+        .find(|&&v| v == 0 || v > VARIANTS.len())
+    {
+        bail!(
+            "--variants: {bad} is not a variant (1 to {})",
+            VARIANTS.len()
+        );
+    }
+    let selected = |vi: usize| args.variants.is_empty() || args.variants.contains(&(vi + 1));
     let (work, _tmp) = work_dir(&args.work)?;
     let started = Instant::now();
     let mut text = String::new();
@@ -175,10 +210,13 @@ pub fn ablation(args: AblationArgs) -> Result<()> {
                 synth_scene(preset, seed, views, args.width, args.height, &scene)?;
             }
             for (vi, v) in VARIANTS.iter().enumerate() {
+                if !selected(vi) {
+                    continue;
+                }
                 let out = work.join(format!("{}_s{seed}_v{vi}", preset.name()));
                 let mut plan: PlanOptions = flag_defaults();
                 plan.pipeline = v.pipeline;
-                let run = run_options(seed, v.align, v.propagation);
+                let run = run_options(seed, v);
                 reconstruct_scene(&scene, &out, &plan, &run, OutputMode::Force)
                     .with_context(|| format!("{} seed {seed}: {}", preset.name(), v.name))?;
                 let opts = EvalOptions {
@@ -210,7 +248,10 @@ pub fn ablation(args: AblationArgs) -> Result<()> {
         text.push_str("\n|---|");
         text.push_str(&"---:|".repeat(METRICS.len()));
         text.push('\n');
-        for (v, per_metric) in VARIANTS.iter().zip(&results) {
+        for (vi, (v, per_metric)) in VARIANTS.iter().zip(&results).enumerate() {
+            if !selected(vi) {
+                continue;
+            }
             text.push_str(&format!("| {} |", v.name));
             for values in per_metric {
                 text.push_str(&format!(" {} |", cell(values)));

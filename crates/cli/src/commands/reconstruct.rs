@@ -13,6 +13,7 @@ use geoff3d_io::Scene;
 use geoff3d_slrf::align::estimate::Estimator;
 use geoff3d_slrf::fuse::VoxelKeep;
 use geoff3d_slrf::perturb::{perturb_priors, PerturbMode, PerturbSettings};
+use geoff3d_slrf::run::levels::PropagationOrder;
 use geoff3d_slrf::run::report::RunReport;
 use geoff3d_slrf::run::{reconstruct, AlignChoice, OutputMode, Progress, RunRequest, RunSettings};
 use std::path::{Path, PathBuf};
@@ -34,6 +35,12 @@ pub enum EdgeAlignArg {
     Rigid,
     Sim3,
     None,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum PropagationOrderArg {
+    Sequential,
+    Level,
 }
 
 #[derive(Clone, Copy, Debug, ValueEnum)]
@@ -79,6 +86,15 @@ pub struct RunOptions {
     /// Turn the depth-prior propagation between chunks off.
     #[arg(long)]
     pub no_propagation: bool,
+    /// Which earlier chunks give a chunk its depth priors: every chunk before it
+    /// (`sequential`), or the chunks of earlier breadth-first levels from the centre (`level`,
+    /// which lets --workers run a level's chunks at once).
+    #[arg(long, value_enum, default_value_t = PropagationOrderArg::Sequential)]
+    pub propagation_order: PropagationOrderArg,
+    /// Chunks of one level predicted at once (with --propagation-order level); the outputs
+    /// are byte-identical for every value.
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..=256))]
+    pub workers: u64,
     /// Seed of every random choice.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
@@ -139,6 +155,14 @@ impl RunOptions {
             };
         }
         s.propagation = !self.no_propagation;
+        s.propagation_order = match self.propagation_order {
+            PropagationOrderArg::Sequential => PropagationOrder::Sequential,
+            PropagationOrderArg::Level => PropagationOrder::Level,
+        };
+        if self.workers > 1 && s.propagation_order == PropagationOrder::Sequential {
+            bail!("--workers {} needs --propagation-order level (sequential propagation runs one chunk at a time)", self.workers);
+        }
+        s.workers = self.workers as usize;
         s.max_side = self.max_side;
         if self.max_side < 14 {
             bail!("--max-side must be at least 14 (one patch)");

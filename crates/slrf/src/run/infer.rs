@@ -5,6 +5,7 @@
 //! instead of predicted, which replays the cache exactly.
 
 use super::depth_cache::DepthCache;
+use super::levels::{level_ranges, propagation_levels, PropagationOrder};
 use super::normalise::Normalisation;
 use super::pipeline::{read_images, ArtifactWriter, ChunkImages, Prefetch};
 use super::{Progress, RunSettings};
@@ -23,6 +24,7 @@ use geoff3d_io::depth::resize_nearest;
 use geoff3d_io::Scene;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
+use std::collections::HashMap;
 use std::path::Path;
 use std::time::Instant;
 
@@ -295,6 +297,26 @@ impl InferContext<'_> {
         }
     }
 
+    /// Build one chunk's input from `state`, predict it and anchor it: its artifact, or why not.
+    fn predict_chunk(
+        &self,
+        chunk: &PlanChunk,
+        views: &[usize],
+        state: &InferState,
+        size: (u32, u32),
+        images: ChunkImages,
+    ) -> Result<ChunkArtifact, String> {
+        let (input, n_depth, with_k) = self.build_input(chunk, views, state, size, images)?;
+        match self.predict(&input) {
+            (Err(e), attempts, _) => {
+                Err(format!("prediction failed after {attempts} attempts: {e}"))
+            }
+            (Ok((pred, frame)), attempts, seconds) => Ok(self.artifact_of(
+                chunk, views, &input, pred, frame, n_depth, with_k, attempts, seconds,
+            )),
+        }
+    }
+
     /// Predict and de-normalise one chunk, retrying once.
     fn predict(&self, input: &ChunkInput) -> (Predicted, usize, f64) {
         let norm = Normalisation {
@@ -385,10 +407,35 @@ pub fn run_chunks(ctx: &InferContext, progress: &(dyn Fn(&Progress) + Sync)) -> 
     // decoded ahead.
     let will_predict = |k: usize| !(ctx.resume && artifact_path(k).exists());
     let size_of = |k: usize| chunk_working_size(ctx.scene, &all[k], ctx.settings.max_side);
+    let levels = (ctx.settings.propagation_order == PropagationOrder::Level)
+        .then(|| propagation_levels(&plan.chunks));
+    let level_ranges = levels.as_deref().map(level_ranges).unwrap_or_default();
+    // Parallel chunks need a rule that does not depend on which of them finishes first.
+    let workers = if levels.is_some() {
+        ctx.settings.workers.max(1)
+    } else {
+        1
+    };
+    let mut pending: Vec<ChunkUpdate> = Vec::new();
+    let mut ready: HashMap<usize, Result<ChunkArtifact, String>> = HashMap::new();
     std::thread::scope(|scope| {
         let writer = ArtifactWriter::start(scope);
         let mut prefetch: Option<Prefetch> = None;
         for (k, chunk) in plan.chunks.iter().enumerate() {
+            if let Some(levels) = &levels {
+                if let Some(&(first, end)) = level_ranges.iter().find(|r| r.0 == k) {
+                    // A new level: the previous level's chunks reach the cache together, then
+                    // this level's chunks are predicted from that state, `workers` at a time.
+                    for update in pending.drain(..) {
+                        apply_update(&mut state, update);
+                    }
+                    if workers > 1 && end - first > 1 {
+                        ready =
+                            predict_level(ctx, &state, &all, first..end, workers, &will_predict);
+                    }
+                    debug_assert!(levels[first..end].iter().all(|&l| l == levels[first]));
+                }
+            }
             let views = &all[k];
             let path = artifact_path(k);
             let mut io_seconds = 0.0;
@@ -435,29 +482,32 @@ pub fn run_chunks(ctx: &InferContext, progress: &(dyn Fn(&Progress) + Sync)) -> 
                         chunk.id
                     ));
                 }
-                let images = prefetch
-                    .take()
-                    .and_then(|p| p.take(k))
-                    .unwrap_or_else(|| read_images(ctx.scene, views, (w, h), caps.needs_images));
-                if caps.needs_images {
-                    prefetch = (k + 1..plan.chunks.len())
-                        .find(|&j| will_predict(j))
-                        .map(|j| Prefetch::start(scope, j, ctx.scene, all[j].clone(), size_of(j)));
-                }
-                match ctx.build_input(chunk, views, &state, (w, h), images) {
+                let result = match ready.remove(&k) {
+                    Some(r) => r,
+                    None => {
+                        let images = prefetch.take().and_then(|p| p.take(k)).unwrap_or_else(|| {
+                            read_images(ctx.scene, views, (w, h), caps.needs_images)
+                        });
+                        if caps.needs_images && workers == 1 {
+                            prefetch =
+                                (k + 1..plan.chunks.len())
+                                    .find(|&j| will_predict(j))
+                                    .map(|j| {
+                                        Prefetch::start(
+                                            scope,
+                                            j,
+                                            ctx.scene,
+                                            all[j].clone(),
+                                            size_of(j),
+                                        )
+                                    });
+                        }
+                        ctx.predict_chunk(chunk, views, &state, (w, h), images)
+                    }
+                };
+                match result {
+                    Ok(a) => artifact = Some(a),
                     Err(e) => error = Some(e),
-                    Ok((input, n_depth, with_k)) => match ctx.predict(&input) {
-                        (Err(e), attempts, _) => {
-                            error =
-                                Some(format!("prediction failed after {attempts} attempts: {e}"))
-                        }
-                        (Ok((pred, frame)), attempts, seconds) => {
-                            artifact = Some(ctx.artifact_of(
-                                chunk, views, &input, pred, frame, n_depth, with_k, attempts,
-                                seconds,
-                            ));
-                        }
-                    },
                 }
             }
             let record = artifact
@@ -467,7 +517,12 @@ pub fn run_chunks(ctx: &InferContext, progress: &(dyn Fn(&Progress) + Sync)) -> 
                 cache.chunk_done(views);
             }
             if let (Some(a), Some(r)) = (&artifact, &record) {
-                update_cache_and_intrinsics(&mut state, a, r, ctx.settings.confidence_drop);
+                let update = chunk_update(&state, a, r, ctx.settings.confidence_drop);
+                match levels {
+                    // Seen by the next level's chunks only.
+                    Some(_) => pending.push(update),
+                    None => apply_update(&mut state, update),
+                }
             }
             views_done += views.len();
             let failed = artifact.is_none() || record.is_none();
@@ -516,15 +571,18 @@ pub fn run_chunks(ctx: &InferContext, progress: &(dyn Fn(&Progress) + Sync)) -> 
     }
 }
 
-fn update_cache_and_intrinsics(
-    state: &mut InferState,
-    a: &ChunkArtifact,
-    r: &ChunkRecord,
-    drop: f64,
-) {
-    if let Some(cache) = state.cache.as_mut() {
+/// What a finished chunk gives the later ones: its confident depth maps for the cache (metres,
+/// after its leaf scale) and, while intrinsics are being bootstrapped, its mean camera.
+struct ChunkUpdate {
+    chunk_id: usize,
+    offers: Vec<(usize, Map2, bool)>,
+    intrinsics: Option<Pinhole>,
+}
+
+fn chunk_update(state: &InferState, a: &ChunkArtifact, r: &ChunkRecord, drop: f64) -> ChunkUpdate {
+    let offers = if state.cache.is_some() {
         let s = r.leaf.transform.s as f32;
-        // Masks in parallel, cache updates in view order (core/seam precedence is ordered).
+        // Masks in parallel; the cache takes them in view order (core/seam precedence).
         let maps: Vec<Map2> = a
             .views
             .par_iter()
@@ -544,34 +602,84 @@ fn update_cache_and_intrinsics(
                 }
             })
             .collect();
-        for (m, map) in a.meta.views.iter().zip(maps) {
-            cache.offer(m.scene_index, map, m.is_core);
-        }
-    }
-    if state.policy == IntrinsicsPolicy::Bootstrap && state.bootstrap_k.is_none() {
-        // Element-wise mean over the first chunk's views (all share one camera).
-        let ks: Vec<&Pinhole> = a
+        a.meta
             .views
             .iter()
-            .map(|v| &v.intrinsics)
-            .filter(|k| k.is_valid())
-            .collect();
-        if let Some(first) = ks.first() {
-            let n = ks.len() as f64;
-            let mean = |f: fn(&Pinhole) -> f64| ks.iter().map(|k| f(k)).sum::<f64>() / n;
-            let k = Pinhole::new(
-                mean(|k| k.fx),
-                mean(|k| k.fy),
-                mean(|k| k.cx),
-                mean(|k| k.cy),
-                first.width,
-                first.height,
-            );
-            state.notes.push(format!(
-                "intrinsics unknown: recovered from chunk {} (fx {:.2}, fy {:.2}, cx {:.2}, cy {:.2} at {}×{}) and given to later chunks",
-                a.meta.chunk_id, k.fx, k.fy, k.cx, k.cy, k.width, k.height
-            ));
-            state.bootstrap_k = Some(k);
+            .zip(maps)
+            .map(|(m, map)| (m.scene_index, map, m.is_core))
+            .collect()
+    } else {
+        Vec::new()
+    };
+    let bootstrapping = state.policy == IntrinsicsPolicy::Bootstrap && state.bootstrap_k.is_none();
+    ChunkUpdate {
+        chunk_id: a.meta.chunk_id,
+        offers,
+        intrinsics: bootstrapping.then(|| mean_intrinsics(a)).flatten(),
+    }
+}
+
+/// Element-wise mean over a chunk's valid intrinsics (all views share one camera).
+fn mean_intrinsics(a: &ChunkArtifact) -> Option<Pinhole> {
+    let ks: Vec<&Pinhole> = a
+        .views
+        .iter()
+        .map(|v| &v.intrinsics)
+        .filter(|k| k.is_valid())
+        .collect();
+    let first = ks.first()?;
+    let n = ks.len() as f64;
+    let mean = |f: fn(&Pinhole) -> f64| ks.iter().map(|k| f(k)).sum::<f64>() / n;
+    Some(Pinhole::new(
+        mean(|k| k.fx),
+        mean(|k| k.fy),
+        mean(|k| k.cx),
+        mean(|k| k.cy),
+        first.width,
+        first.height,
+    ))
+}
+
+fn apply_update(state: &mut InferState, u: ChunkUpdate) {
+    if let Some(cache) = state.cache.as_mut() {
+        for (view, map, is_core) in u.offers {
+            cache.offer(view, map, is_core);
         }
     }
+    if let (Some(k), None) = (u.intrinsics, state.bootstrap_k) {
+        state.notes.push(format!(
+            "intrinsics unknown: recovered from chunk {} (fx {:.2}, fy {:.2}, cx {:.2}, cy {:.2} at {}×{}) and given to later chunks",
+            u.chunk_id, k.fx, k.fy, k.cx, k.cy, k.width, k.height
+        ));
+        state.bootstrap_k = Some(k);
+    }
+}
+
+/// The chunks `range` of one level predicted from the same state, `workers` at a time (the
+/// ones a resumed run has on disk are left to the loop). Keyed by chunk index.
+fn predict_level(
+    ctx: &InferContext,
+    state: &InferState,
+    all: &[Vec<usize>],
+    range: std::ops::Range<usize>,
+    workers: usize,
+    will_predict: &(dyn Fn(usize) -> bool + Sync),
+) -> HashMap<usize, Result<ChunkArtifact, String>> {
+    let caps = ctx.predictor.capabilities();
+    let todo: Vec<usize> = range.filter(|&k| will_predict(k)).collect();
+    let next = std::sync::atomic::AtomicUsize::new(0);
+    let results = std::sync::Mutex::new(HashMap::new());
+    std::thread::scope(|scope| {
+        for _ in 0..workers.min(todo.len()) {
+            scope.spawn(|| loop {
+                let i = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                let Some(&k) = todo.get(i) else { break };
+                let size = chunk_working_size(ctx.scene, &all[k], ctx.settings.max_side);
+                let images = read_images(ctx.scene, &all[k], size, caps.needs_images);
+                let r = ctx.predict_chunk(&ctx.plan.chunks[k], &all[k], state, size, images);
+                results.lock().expect("no worker panicked").insert(k, r);
+            });
+        }
+    });
+    results.into_inner().expect("no worker panicked")
 }

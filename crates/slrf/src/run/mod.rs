@@ -6,6 +6,7 @@
 pub mod decode_check;
 pub mod depth_cache;
 pub mod infer;
+pub mod levels;
 pub mod memory;
 pub mod normalise;
 pub mod outputs;
@@ -68,6 +69,13 @@ pub struct RunSettings {
     pub global: Estimator,
     /// Depth-prior propagation through the cache.
     pub propagation: bool,
+    /// Which earlier chunks a chunk takes depth priors from (sequential, or by level).
+    #[serde(default)]
+    pub propagation_order: levels::PropagationOrder,
+    /// Chunks of one level predicted at once (level order only). Not part of the run's
+    /// identity: the outputs are the same for every value.
+    #[serde(skip)]
+    pub workers: usize,
     pub confidence_drop: f64,
     /// Longest side of the working resolution.
     pub max_side: u32,
@@ -102,6 +110,8 @@ impl RunSettings {
             edge,
             global,
             propagation: true,
+            propagation_order: levels::PropagationOrder::default(),
+            workers: 1,
             confidence_drop: CONFIDENCE_DROP,
             max_side: 518,
             correspondences: CorrespondenceSettings::default(),
