@@ -26,6 +26,10 @@ enum Command {
     Plan(commands::plan::PlanArgs),
     /// Reconstruct a scene end to end (SLRF): poses, fused cloud, LAZ, COLMAP, report.
     Reconstruct(commands::reconstruct::ReconstructArgs),
+    /// A reconstruction in stages over one run directory (prepare, chunk, finish), for
+    /// executors over several processes or machines.
+    #[command(subcommand)]
+    Run(commands::stages::RunCommand),
     /// Generate a simulated UAV scene (block or corridor) with exact ground truth.
     Synth(commands::synth::SynthArgs),
     /// Benchmarks that print tables (not tests).
@@ -55,6 +59,7 @@ fn main() {
         Command::Demo(args) => commands::demo::run(args),
         Command::Plan(args) => commands::plan::run(args),
         Command::Reconstruct(args) => commands::reconstruct::run(args),
+        Command::Run(cmd) => commands::stages::run(cmd),
         Command::Synth(args) => commands::synth::run(args),
         Command::Bench(cmd) => commands::bench::run(cmd),
         Command::Eval(args) => commands::eval::run(args),

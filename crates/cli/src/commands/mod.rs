@@ -10,6 +10,7 @@ pub mod export;
 mod fuzz_mutate;
 pub mod plan;
 pub mod reconstruct;
+pub mod stages;
 pub mod synth;
 pub mod weights;
 

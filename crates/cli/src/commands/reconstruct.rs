@@ -255,14 +255,38 @@ impl RunOptions {
     }
 }
 
-/// Load, optionally perturb, plan and reconstruct; returns the report.
-pub fn reconstruct_scene(
+/// A scene loaded, perturbed, checked and planned for a run, with its predictor and settings:
+/// everything before the run itself (shared by `reconstruct` and the staged `run` commands).
+pub struct PreparedRun {
+    pub scene: Scene,
+    pub plan: geoff3d_slrf::plan::Plan,
+    pub predictor: Box<dyn Predictor>,
+    pub settings: RunSettings,
+    pub extra: serde_json::Map<String, serde_json::Value>,
+    pub timings_before: Vec<(String, f64)>,
+}
+
+impl PreparedRun {
+    pub fn request<'a>(&'a self, out: &'a Path, mode: OutputMode) -> RunRequest<'a> {
+        RunRequest {
+            scene: &self.scene,
+            plan: &self.plan,
+            predictor: self.predictor.as_ref(),
+            settings: &self.settings,
+            out,
+            mode,
+            timings_before: self.timings_before.clone(),
+            report_extra: self.extra.clone(),
+        }
+    }
+}
+
+/// Load, optionally perturb, check the images and plan.
+pub fn prepare_run(
     scene_path: &Path,
-    out: &Path,
     plan_opts: &PlanOptions,
     run: &RunOptions,
-    mode: OutputMode,
-) -> Result<RunReport> {
+) -> Result<PreparedRun> {
     let t0 = Instant::now();
     let mut scene = load_scene_with_progress(scene_path, plan_opts)?;
     let t_load = t0.elapsed().as_secs_f64();
@@ -284,24 +308,41 @@ pub fn reconstruct_scene(
     let t1 = Instant::now();
     let plan = plan_with_progress(&scene, &plan_opts.settings())?;
     let t_plan = t1.elapsed().as_secs_f64();
-    std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
     extra.insert(
         "scene".into(),
         serde_json::json!({ "path": scene_path.display().to_string(), "kind": scene.kind }),
     );
-    let req = RunRequest {
-        scene: &scene,
-        plan: &plan,
-        predictor: predictor.as_ref(),
-        settings: &settings,
-        out,
-        mode,
+    Ok(PreparedRun {
+        scene,
+        plan,
+        predictor,
+        settings,
+        extra,
         timings_before: vec![
             ("load_scene".into(), t_load),
             ("plan_with_footprints".into(), t_plan),
         ],
-        report_extra: extra,
-    };
+    })
+}
+
+/// Load, optionally perturb, plan and reconstruct; returns the report.
+pub fn reconstruct_scene(
+    scene_path: &Path,
+    out: &Path,
+    plan_opts: &PlanOptions,
+    run: &RunOptions,
+    mode: OutputMode,
+) -> Result<RunReport> {
+    let prepared = prepare_run(scene_path, plan_opts, run)?;
+    std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
+    let req = prepared.request(out, mode);
+    let report = reconstruct_with_progress(&req)
+        .with_context(|| format!("reconstructing {}", scene_path.display()))?;
+    Ok(report)
+}
+
+/// `reconstruct` with the stage progress bars.
+pub fn reconstruct_with_progress(req: &RunRequest) -> Result<RunReport, geoff3d_slrf::SlrfError> {
     let stages = progress::Stages::default();
     let on_progress = |p: &Progress| match p {
         Progress::Stage(s) => {
@@ -320,10 +361,9 @@ pub fn reconstruct_scene(
             Some(&format!("{views_done}/{views_total} chunk views")),
         ),
     };
-    let report = reconstruct(&req, &on_progress);
+    let report = reconstruct(req, &on_progress);
     stages.finish();
-    let report = report.with_context(|| format!("reconstructing {}", scene_path.display()))?;
-    Ok(report)
+    report
 }
 
 /// Decode every used image once and exclude those that cannot be decoded or hold no picture
@@ -466,15 +506,22 @@ fn on_interrupt_say_how_to_resume(out: &Path) {
     });
 }
 
+impl ReconstructArgs {
+    /// What to do with an existing run in OUT (--resume, --force, or refuse).
+    pub fn mode(&self) -> OutputMode {
+        if self.resume {
+            OutputMode::Resume
+        } else if self.force {
+            OutputMode::Force
+        } else {
+            OutputMode::Fresh
+        }
+    }
+}
+
 pub fn run(args: ReconstructArgs) -> Result<()> {
     on_interrupt_say_how_to_resume(&args.out);
-    let mode = if args.resume {
-        OutputMode::Resume
-    } else if args.force {
-        OutputMode::Force
-    } else {
-        OutputMode::Fresh
-    };
+    let mode = args.mode();
     let report = reconstruct_scene(&args.scene, &args.out, &args.plan, &args.run, mode)?;
     print!("{}", summary(&report, &args.out));
     Ok(())

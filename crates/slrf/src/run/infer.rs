@@ -47,6 +47,9 @@ pub struct ChunkRecord {
     pub median_gsd: Option<f64>,
     pub depth_priors: usize,
     pub intrinsics_prior: bool,
+    /// Seconds of the predictor call in this process (not stored in the artifact, so that an
+    /// artifact written twice is byte-identical; 0 for a chunk read back).
+    #[serde(skip)]
     pub predict_seconds: f64,
     pub attempts: usize,
 }
@@ -244,7 +247,6 @@ impl InferContext<'_> {
         n_depth: usize,
         with_k: bool,
         attempts: usize,
-        seconds: f64,
     ) -> ChunkArtifact {
         let centres: Vec<Vec3> = pred.iter().map(|v| v.c2w.t).collect();
         let priors: Vec<Vec3> = views
@@ -267,7 +269,7 @@ impl InferContext<'_> {
             median_gsd: median_gsd(&pred),
             depth_priors: n_depth,
             intrinsics_prior: with_k,
-            predict_seconds: seconds,
+            predict_seconds: 0.0,
             attempts,
         };
         ChunkArtifact {
@@ -297,7 +299,8 @@ impl InferContext<'_> {
         }
     }
 
-    /// Build one chunk's input from `state`, predict it and anchor it: its artifact, or why not.
+    /// Build one chunk's input from `state`, predict it and anchor it: its artifact and the
+    /// predictor's seconds, or why not.
     fn predict_chunk(
         &self,
         chunk: &PlanChunk,
@@ -305,14 +308,15 @@ impl InferContext<'_> {
         state: &InferState,
         size: (u32, u32),
         images: ChunkImages,
-    ) -> Result<ChunkArtifact, String> {
+    ) -> Result<(ChunkArtifact, f64), String> {
         let (input, n_depth, with_k) = self.build_input(chunk, views, state, size, images)?;
         match self.predict(&input) {
             (Err(e), attempts, _) => {
                 Err(format!("prediction failed after {attempts} attempts: {e}"))
             }
-            (Ok((pred, frame)), attempts, seconds) => Ok(self.artifact_of(
-                chunk, views, &input, pred, frame, n_depth, with_k, attempts, seconds,
+            (Ok((pred, frame)), attempts, seconds) => Ok((
+                self.artifact_of(chunk, views, &input, pred, frame, n_depth, with_k, attempts),
+                seconds,
             )),
         }
     }
@@ -417,7 +421,7 @@ pub fn run_chunks(ctx: &InferContext, progress: &(dyn Fn(&Progress) + Sync)) -> 
         1
     };
     let mut pending: Vec<ChunkUpdate> = Vec::new();
-    let mut ready: HashMap<usize, Result<ChunkArtifact, String>> = HashMap::new();
+    let mut ready: HashMap<usize, Result<(ChunkArtifact, f64), String>> = HashMap::new();
     std::thread::scope(|scope| {
         let writer = ArtifactWriter::start(scope);
         let mut prefetch: Option<Prefetch> = None;
@@ -442,6 +446,7 @@ pub fn run_chunks(ctx: &InferContext, progress: &(dyn Fn(&Progress) + Sync)) -> 
             let mut status = ChunkStatus::Predicted;
             let mut artifact: Option<ChunkArtifact> = None;
             let mut error = None;
+            let mut predict_seconds = 0.0;
             if ctx.resume && path.exists() {
                 let t0 = Instant::now();
                 match ChunkArtifact::read(&path) {
@@ -506,13 +511,20 @@ pub fn run_chunks(ctx: &InferContext, progress: &(dyn Fn(&Progress) + Sync)) -> 
                     }
                 };
                 match result {
-                    Ok(a) => artifact = Some(a),
+                    Ok((a, seconds)) => {
+                        artifact = Some(a);
+                        predict_seconds = seconds;
+                    }
                     Err(e) => error = Some(e),
                 }
             }
             let record = artifact
                 .as_ref()
-                .and_then(|a| serde_json::from_value::<ChunkRecord>(a.meta.extra.clone()).ok());
+                .and_then(|a| serde_json::from_value::<ChunkRecord>(a.meta.extra.clone()).ok())
+                .map(|r| ChunkRecord {
+                    predict_seconds,
+                    ..r
+                });
             if let Some(cache) = state.cache.as_mut() {
                 cache.chunk_done(views);
             }
@@ -664,7 +676,7 @@ fn predict_level(
     range: std::ops::Range<usize>,
     workers: usize,
     will_predict: &(dyn Fn(usize) -> bool + Sync),
-) -> HashMap<usize, Result<ChunkArtifact, String>> {
+) -> HashMap<usize, Result<(ChunkArtifact, f64), String>> {
     let caps = ctx.predictor.capabilities();
     let todo: Vec<usize> = range.filter(|&k| will_predict(k)).collect();
     let next = std::sync::atomic::AtomicUsize::new(0);
@@ -682,4 +694,44 @@ fn predict_level(
         }
     });
     results.into_inner().expect("no worker panicked")
+}
+
+/// One chunk of a staged run (`geoff3d run chunk`), as the level-synchronous loop would predict
+/// it: the state is rebuilt from the artifacts of `deps` (the chunks of earlier levels it takes
+/// priors or intrinsics from, ascending; all on disk), then the chunk is predicted. Returns the
+/// artifact and the predictor's seconds.
+pub fn predict_staged_chunk(
+    ctx: &InferContext,
+    k: usize,
+    deps: &[usize],
+) -> Result<(ChunkArtifact, f64), String> {
+    let plan = ctx.plan;
+    let caps = ctx.predictor.capabilities();
+    let views = plan.chunks[k].all_views();
+    let mut state = InferState {
+        cache: (ctx.settings.propagation && caps.depth_prior)
+            .then(|| DepthCache::new(std::slice::from_ref(&views))),
+        policy: intrinsics_policy(ctx.scene, plan, &caps),
+        bootstrap_k: None,
+        notes: Vec::new(),
+        peak_cache_entries: 0,
+    };
+    for &j in deps {
+        let path = geoff3d_io::chunk_artifact::artifact_path(ctx.chunks_dir, plan.chunks[j].id);
+        let a = ChunkArtifact::read(&path)
+            .map_err(|e| format!("chunk {j} (a dependency) is not done: {e}"))?;
+        if a.meta.run_fingerprint != ctx.fingerprint {
+            return Err(format!(
+                "chunk {j} (a dependency): {} holds another run's artifact",
+                path.display()
+            ));
+        }
+        let r: ChunkRecord = serde_json::from_value(a.meta.extra.clone())
+            .map_err(|e| format!("chunk {j} (a dependency): unreadable record: {e}"))?;
+        let update = chunk_update(&state, &a, &r, ctx.settings.confidence_drop);
+        apply_update(&mut state, update);
+    }
+    let size = chunk_working_size(ctx.scene, &views, ctx.settings.max_side);
+    let images = read_images(ctx.scene, &views, size, caps.needs_images);
+    ctx.predict_chunk(&plan.chunks[k], &views, &state, size, images)
 }

@@ -12,6 +12,7 @@ pub mod normalise;
 pub mod outputs;
 pub mod pipeline;
 pub mod report;
+pub mod stage;
 pub mod store;
 
 use crate::align::correspondences::CorrespondenceSettings;
@@ -159,7 +160,7 @@ struct Manifest {
 
 /// FNV-1a 64 of the JSON of everything that shapes the chunk predictions.
 pub fn fingerprint(plan: &Plan, predictor: &str, s: &RunSettings) -> String {
-    let key = serde_json::json!({
+    let mut key = serde_json::json!({
         "plan": plan,
         "predictor": predictor,
         "seed": s.seed,
@@ -169,6 +170,11 @@ pub fn fingerprint(plan: &Plan, predictor: &str, s: &RunSettings) -> String {
         "max_side": s.max_side,
         "artifact_version": geoff3d_io::chunk_artifact::ARTIFACT_VERSION,
     });
+    // Chunks predicted by another propagation rule took other priors; the sequential rule
+    // keeps the fingerprints runs had before the level rule existed.
+    if s.propagation && s.propagation_order == levels::PropagationOrder::Level {
+        key["propagation_order"] = "level".into();
+    }
     let mut h: u64 = 0xcbf2_9ce4_8422_2325;
     for b in key.to_string().bytes() {
         h ^= b as u64;

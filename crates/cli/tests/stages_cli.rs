@@ -1,0 +1,139 @@
+//! A reconstruction in stages (`geoff3d run prepare|chunk|finish`) gives the same bytes as
+//! `geoff3d reconstruct --propagation-order level` in one process, whatever order the chunks of
+//! a level run in; a chunk waits for its dependencies, a chunk run twice is kept, a chunk
+//! predicted again writes the same artifact, and `finish` refuses an unfinished run.
+
+mod common;
+
+use common::*;
+use std::path::Path;
+
+fn dag(run: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(run.join("dag.json")).unwrap()).unwrap()
+}
+
+#[test]
+fn staged_run_is_byte_identical_to_one_process() {
+    let dir = tempfile::tempdir().unwrap();
+    let scene = dir.path().join("scene");
+    ok(&geoff3d()
+        .args(["synth", "--preset", "block", "--seed", "4", "--views", "40"])
+        .args(["--width", "128", "--height", "96", "--out"])
+        .arg(&scene)
+        .output()
+        .unwrap());
+    let flags = ["--max-views", "12", "--seed", "2", "--perturb", "paper"];
+    let whole = dir.path().join("whole");
+    ok(&geoff3d()
+        .arg("reconstruct")
+        .arg(&scene)
+        .arg("--out")
+        .arg(&whole)
+        .args(flags)
+        .args(["--propagation-order", "level"])
+        .output()
+        .unwrap());
+
+    let staged = dir.path().join("staged");
+    let out = ok(&geoff3d()
+        .args(["run", "prepare"])
+        .arg(&scene)
+        .arg("--out")
+        .arg(&staged)
+        .args(flags)
+        .output()
+        .unwrap());
+    assert!(out.contains("levels"), "{out}");
+    let d = dag(&staged);
+    let chunks = d["chunks"].as_array().unwrap();
+    assert!(chunks.len() > 3);
+    // A chunk whose dependencies are not done is refused, and `finish` waits for all.
+    let dependent = chunks
+        .iter()
+        .find(|c| !c["depends_on"].as_array().unwrap().is_empty())
+        .unwrap();
+    let fail = geoff3d()
+        .args(["run", "chunk"])
+        .arg(&staged)
+        .arg(dependent["id"].to_string())
+        .output()
+        .unwrap();
+    assert!(!fail.status.success());
+    assert!(String::from_utf8_lossy(&fail.stderr).contains("a dependency"));
+    let fail = geoff3d()
+        .args(["run", "finish"])
+        .arg(&staged)
+        .output()
+        .unwrap();
+    assert!(String::from_utf8_lossy(&fail.stderr).contains("not done yet"));
+
+    // Level by level, each level's chunks in reverse order.
+    let levels = d["levels"].as_u64().unwrap();
+    for level in 0..levels {
+        let mut ids: Vec<String> = chunks
+            .iter()
+            .filter(|c| c["level"].as_u64() == Some(level))
+            .map(|c| c["id"].to_string())
+            .collect();
+        ids.reverse();
+        ok(&geoff3d()
+            .args(["run", "chunk"])
+            .arg(&staged)
+            .args(&ids)
+            .output()
+            .unwrap());
+    }
+    // Done once: kept; predicted again: the same artifact.
+    let again = ok(&geoff3d()
+        .args(["run", "chunk"])
+        .arg(&staged)
+        .arg("1")
+        .output()
+        .unwrap());
+    assert!(again.contains("kept"), "{again}");
+    let artifact = staged.join("chunks/chunk_00001.safetensors");
+    let before = std::fs::read(&artifact).unwrap();
+    std::fs::remove_file(&artifact).unwrap();
+    ok(&geoff3d()
+        .args(["run", "chunk"])
+        .arg(&staged)
+        .arg("1")
+        .output()
+        .unwrap());
+    assert!(
+        std::fs::read(&artifact).unwrap() == before,
+        "artifact rewritten identically"
+    );
+
+    ok(&geoff3d()
+        .args(["run", "finish"])
+        .arg(&staged)
+        .output()
+        .unwrap());
+    for f in [
+        "points.ply",
+        "points.laz",
+        "points.copc.laz",
+        "cameras.json",
+        "dsm.tif",
+        "orthophoto.tif",
+        "sparse/0/images.txt",
+        "sparse/0/points3D.txt",
+    ] {
+        assert!(
+            std::fs::read(whole.join(f)).unwrap() == std::fs::read(staged.join(f)).unwrap(),
+            "{f} differs"
+        );
+    }
+    // Sequential propagation cannot be staged.
+    let fail = geoff3d()
+        .args(["run", "prepare"])
+        .arg(&scene)
+        .arg("--out")
+        .arg(dir.path().join("seq"))
+        .args(["--propagation-order", "sequential"])
+        .output()
+        .unwrap();
+    assert!(!fail.status.success());
+    assert!(String::from_utf8_lossy(&fail.stderr).contains("level"));
+}
