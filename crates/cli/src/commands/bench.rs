@@ -16,6 +16,26 @@ pub enum BenchCommand {
     Maps(crate::commands::bench_maps::MapsBenchArgs),
     /// Every file parser under a seeded mutation fuzzer for a fixed budget (zero panics).
     Fuzz(crate::commands::bench_fuzz::FuzzArgs),
+    /// Projected wall time of a staged run on 1 / 8 / 64 GPUs: the planner's levels on synthetic
+    /// grids × a measured chunk time, plus the finish (a scale model, not a run).
+    Distributed {
+        /// View counts, comma-separated.
+        #[arg(long, value_delimiter = ',', default_value = "2000,20000,200000")]
+        views: Vec<usize>,
+        /// GPU counts (one chunk at a time per GPU), comma-separated.
+        #[arg(long, value_delimiter = ',', default_value = "1,8,64")]
+        gpus: Vec<usize>,
+        /// Seconds per chunk (measure it: `bench scale` prints the predictor time per chunk).
+        #[arg(long)]
+        chunk_seconds: f64,
+        /// Seconds of `run finish` per 1,000 views (alignment, fusion, exports, maps; measured
+        /// by `bench scale`), scaled linearly with the views.
+        #[arg(long)]
+        finish_seconds_per_1000_views: f64,
+        /// Most views per chunk.
+        #[arg(long, default_value_t = 30)]
+        max_views: usize,
+    },
     /// Time the planner (footprints, tree, seams, order) on synthetic lawnmower grids.
     Plan {
         /// View counts to plan, comma-separated.
@@ -41,6 +61,19 @@ pub fn run(cmd: BenchCommand) -> Result<()> {
             repeat,
             max_views,
         } => bench_plan(&views, repeat.max(1), max_views),
+        BenchCommand::Distributed {
+            views,
+            gpus,
+            chunk_seconds,
+            finish_seconds_per_1000_views,
+            max_views,
+        } => bench_distributed(
+            &views,
+            &gpus,
+            chunk_seconds,
+            finish_seconds_per_1000_views,
+            max_views,
+        ),
     }
 }
 
@@ -72,6 +105,59 @@ fn bench_plan(sizes: &[usize], repeat: usize, max_views: usize) -> Result<()> {
             t,
             t * 1e9 / nlogn
         );
+    }
+    Ok(())
+}
+
+/// The critical path of a staged run: the levels run one after the other, a level of n chunks
+/// on G GPUs takes ceil(n / G) chunk times; then the finish on one machine.
+fn bench_distributed(
+    sizes: &[usize],
+    gpus: &[usize],
+    chunk_seconds: f64,
+    finish_per_1000: f64,
+    max_views: usize,
+) -> Result<()> {
+    if !(chunk_seconds > 0.0 && finish_per_1000 >= 0.0) || gpus.contains(&0) {
+        anyhow::bail!("--chunk-seconds must be positive, --gpus at least 1");
+    }
+    let settings = PlanSettings {
+        max_views,
+        ..Default::default()
+    };
+    println!(
+        "Projected wall time of a staged run (SCALE MODEL): {chunk_seconds} s per chunk, \
+         finish {finish_per_1000} s per 1,000 views; synthetic lawnmower grids, M = {max_views}"
+    );
+    println!();
+    print!("| views | chunks | levels | widest level | finish (s) |");
+    for g in gpus {
+        print!(" {g} GPU{} (s) |", if *g == 1 { "" } else { "s" });
+    }
+    println!();
+    println!("|---:|---:|---:|---:|---:|{}", "---:|".repeat(gpus.len()));
+    for &n in sizes {
+        let plan = plan_scene(&grid_scene(n, 100.0), &settings, &|_, _| {})?;
+        let levels = geoff3d_slrf::run::levels::propagation_levels(&plan.chunks);
+        let widths: Vec<usize> = geoff3d_slrf::run::levels::level_ranges(&levels)
+            .iter()
+            .map(|(a, b)| b - a)
+            .collect();
+        let finish = finish_per_1000 * n as f64 / 1000.0;
+        print!(
+            "| {n} | {} | {} | {} | {finish:.0} |",
+            plan.chunks.len(),
+            widths.len(),
+            widths.iter().max().unwrap_or(&0)
+        );
+        for &g in gpus {
+            let inference: f64 = widths
+                .iter()
+                .map(|&w| w.div_ceil(g) as f64 * chunk_seconds)
+                .sum();
+            print!(" {:.0} |", inference + finish);
+        }
+        println!();
     }
     Ok(())
 }

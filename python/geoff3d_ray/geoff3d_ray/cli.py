@@ -1,0 +1,38 @@
+"""`geoff3d-ray SCENE --out RUN --address ADDR [FLAGS…]`: any other flag is a flag of
+`geoff3d reconstruct` and goes to `geoff3d run prepare`."""
+
+import argparse
+import sys
+
+from .executor import run_on_ray
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(
+        prog="geoff3d-ray",
+        description="Reconstruct SCENE into RUN on a Ray cluster: one task per chunk, following "
+        "RUN/dag.json. RUN must be on a filesystem every node sees at the same path. Other "
+        "flags are passed to `geoff3d run prepare` (any flag of `geoff3d reconstruct`).",
+    )
+    parser.add_argument("scene")
+    parser.add_argument("--out", required=True, help="run directory (shared by every node)")
+    parser.add_argument("--address", default="auto", help="Ray cluster address (default: auto)")
+    parser.add_argument("--num-cpus", type=float, default=1, help="CPUs per chunk task")
+    parser.add_argument("--num-gpus", type=float, default=0, help="GPUs per chunk task")
+    parser.add_argument("--max-retries", type=int, default=3, help="retries of a failed chunk")
+    args, flags = parser.parse_known_args(argv)
+    out = run_on_ray(
+        args.scene,
+        args.out,
+        flags,
+        args.address,
+        num_cpus=args.num_cpus,
+        num_gpus=args.num_gpus,
+        max_retries=args.max_retries,
+        log=lambda line: print(line, file=sys.stderr, flush=True),
+    )
+    sys.stdout.write(out)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,91 @@
+"""The task graph of a prepared run executed on Ray.
+
+Every chunk is one task that runs `geoff3d run chunk RUN ID` on whichever node Ray picks; a
+task is submitted with the object references of the chunks it depends on, so Ray starts it only
+when they are done. The run directory must be on a filesystem every node sees at the same path
+(NFS, a cluster filesystem, or one machine). A task that fails (the command fails, or its node
+dies) is retried by Ray; `geoff3d run chunk` keeps a chunk already written, so a retry after a
+lost result costs nothing and writes nothing twice.
+"""
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+import time
+
+import ray
+
+
+def geoff3d_binary():
+    """`geoff3d` on PATH (on the driver; the workers look it up on theirs)."""
+    path = os.environ.get("GEOFF3D") or shutil.which("geoff3d")
+    if not path:
+        raise SystemExit("geoff3d-ray: `geoff3d` is not on PATH (or set GEOFF3D=/path/to/geoff3d)")
+    return path
+
+
+def _chunk_command(run_dir, chunk_id):
+    return [
+        os.environ.get("GEOFF3D") or shutil.which("geoff3d") or "geoff3d",
+        "run",
+        "chunk",
+        run_dir,
+        str(chunk_id),
+    ]
+
+
+@ray.remote
+def _chunk_task(run_dir, chunk_id, *dependencies):
+    """One chunk; `dependencies` are the results of the chunks it reads (Ray resolves them
+    before the task starts, which is the point of passing them)."""
+    done = subprocess.run(_chunk_command(run_dir, chunk_id), capture_output=True, text=True)
+    if done.returncode != 0:
+        raise RuntimeError(f"chunk {chunk_id}: {done.stderr.strip() or done.stdout.strip()}")
+    return chunk_id
+
+
+def _eta(done, total, started):
+    if done == 0:
+        return "ETA –"
+    elapsed = time.monotonic() - started
+    left = elapsed / done * (total - done)
+    return f"ETA {int(left // 60)} min {int(left % 60):02d} s"
+
+
+def run_on_ray(scene, run_dir, flags, address, num_cpus=1, num_gpus=0, max_retries=3, log=print):
+    """Prepare, run every chunk as a Ray task, finish. Returns the finish command's output."""
+    binary = geoff3d_binary()
+    run_dir = os.path.abspath(run_dir)
+    prepare = [binary, "run", "prepare", scene, "--out", run_dir, *flags]
+    if os.path.exists(os.path.join(run_dir, "dag.json")) and "--force" not in flags:
+        prepare.append("--resume")  # chunks already done are kept
+    subprocess.run(prepare, check=True)
+    with open(os.path.join(run_dir, "dag.json")) as f:
+        dag = json.load(f)
+    if not ray.is_initialized():
+        ray.init(address=address, log_to_driver=False)
+    task = _chunk_task.options(
+        num_cpus=num_cpus, num_gpus=num_gpus, max_retries=max_retries, retry_exceptions=True
+    )
+    refs = {}
+    for chunk in dag["chunks"]:  # ids ascending: dependencies are submitted first
+        deps = [refs[d] for d in chunk["depends_on"]]
+        refs[chunk["id"]] = task.remote(run_dir, chunk["id"], *deps)
+    pending = list(refs.values())
+    total, done, started = len(pending), 0, time.monotonic()
+    log(f"[chunks] {total} chunks in {dag['levels']} levels on Ray at {address}")
+    while pending:
+        ready, pending = ray.wait(pending, num_returns=1, timeout=30)
+        for ref in ready:
+            ray.get(ref)  # raises when a chunk failed after its retries
+            done += 1
+        rate = done / max(time.monotonic() - started, 1e-9)
+        log(
+            f"[chunks] {done}/{total} ({100 * done // total}%), {rate:.2f} chunks/s, {_eta(done, total, started)}"
+        )
+    finish = subprocess.run(
+        [binary, "run", "finish", run_dir], check=True, capture_output=True, text=True
+    )
+    return finish.stdout

@@ -1,0 +1,107 @@
+"""A local Ray cluster (a head and two worker nodes on this machine) reconstructs a simulated
+block with the simulated predictor; the outputs are byte-identical to `geoff3d reconstruct
+--propagation-order level` on the same scene, also when a worker node is killed in the middle
+of the run. Run from the repository root:
+
+    target/ray-venv/bin/pip install -e python/geoff3d_ray
+    target/ray-venv/bin/python python/geoff3d_ray/tests/test_ray_cluster.py [VIEWS]
+
+with `geoff3d` on PATH or GEOFF3D=target/release/geoff3d. Prints what it measured."""
+
+import os
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+
+
+import ray
+from ray.cluster_utils import Cluster
+
+from geoff3d_ray.executor import geoff3d_binary, run_on_ray
+
+OUTPUTS = [
+    "points.ply",
+    "points.laz",
+    "points.copc.laz",
+    "cameras.json",
+    "dsm.tif",
+    "orthophoto.tif",
+    "sparse/0/images.txt",
+    "sparse/0/points3D.txt",
+]
+FLAGS = ["--seed", "3", "--perturb", "paper"]
+
+
+def same_outputs(a, b):
+    for f in OUTPUTS:
+        with open(os.path.join(a, f), "rb") as x, open(os.path.join(b, f), "rb") as y:
+            if x.read() != y.read():
+                raise AssertionError(f"{f} differs between {a} and {b}")
+
+
+def chunks_done(run_dir):
+    d = os.path.join(run_dir, "chunks")
+    return sum(f.endswith(".safetensors") for f in os.listdir(d)) if os.path.isdir(d) else 0
+
+
+def main():
+    views = sys.argv[1] if len(sys.argv) > 1 else "300"
+    g = geoff3d_binary()
+    with tempfile.TemporaryDirectory() as tmp:
+        scene = os.path.join(tmp, "scene")
+        subprocess.run(
+            [g, "synth", "--preset", "block", "--seed", "3", "--views", views]
+            + ["--width", "160", "--height", "120", "--out", scene],
+            check=True,
+            capture_output=True,
+        )
+        whole = os.path.join(tmp, "whole")
+        t = time.monotonic()
+        subprocess.run(
+            [g, "reconstruct", scene, "--out", whole, "--propagation-order", "level", *FLAGS],
+            check=True,
+            capture_output=True,
+        )
+        t_whole = time.monotonic() - t
+
+        cluster = Cluster(initialize_head=True, head_node_args={"num_cpus": 0})
+        workers = [cluster.add_node(num_cpus=1) for _ in range(2)]
+        ray.init(address=cluster.address, log_to_driver=False)
+        try:
+            on_ray = os.path.join(tmp, "ray")
+            t = time.monotonic()
+            run_on_ray(scene, on_ray, FLAGS, cluster.address, log=lambda s: None)
+            t_ray = time.monotonic() - t
+            same_outputs(whole, on_ray)
+            print(f"ray, 2 workers: byte-identical ({t_ray:.1f} s; one process {t_whole:.1f} s)")
+
+            killed = os.path.join(tmp, "killed")
+            state = {}
+
+            def kill_a_worker():
+                while chunks_done(killed) < 3:
+                    time.sleep(0.05)
+                cluster.remove_node(workers[0], allow_graceful=False)
+                state["killed_at"] = chunks_done(killed)
+
+            killer = threading.Thread(target=kill_a_worker, daemon=True)
+            killer.start()
+            t = time.monotonic()
+            run_on_ray(scene, killed, FLAGS, cluster.address, log=lambda s: None)
+            t_killed = time.monotonic() - t
+            killer.join(timeout=60)
+            assert "killed_at" in state, "the worker was not killed during the run"
+            same_outputs(whole, killed)
+            print(
+                f"ray, a worker killed after {state['killed_at']} chunks: byte-identical "
+                f"({t_killed:.1f} s)"
+            )
+        finally:
+            ray.shutdown()
+            cluster.shutdown()
+
+
+if __name__ == "__main__":
+    main()
