@@ -2,7 +2,10 @@
 `geoff3d reconstruct` and goes to `geoff3d run prepare`."""
 
 import argparse
+import subprocess
 import sys
+
+import ray
 
 from .executor import run_on_ray
 
@@ -21,16 +24,27 @@ def main(argv=None):
     parser.add_argument("--num-gpus", type=float, default=0, help="GPUs per chunk task")
     parser.add_argument("--max-retries", type=int, default=3, help="retries of a failed chunk")
     args, flags = parser.parse_known_args(argv)
-    out = run_on_ray(
-        args.scene,
-        args.out,
-        flags,
-        args.address,
-        num_cpus=args.num_cpus,
-        num_gpus=args.num_gpus,
-        max_retries=args.max_retries,
-        log=lambda line: print(line, file=sys.stderr, flush=True),
-    )
+    try:
+        out = run_on_ray(
+            args.scene,
+            args.out,
+            flags,
+            args.address,
+            num_cpus=args.num_cpus,
+            num_gpus=args.num_gpus,
+            max_retries=args.max_retries,
+            log=lambda line: print(line, file=sys.stderr, flush=True),
+        )
+    except subprocess.CalledProcessError as e:
+        detail = (e.stderr or "").strip() if isinstance(e.stderr, str) else ""
+        sys.exit(
+            f"geoff3d-ray: `{' '.join(e.cmd)}` failed ({e.returncode}){': ' + detail if detail else ''}"
+        )
+    except ray.exceptions.RayTaskError as e:
+        sys.exit(
+            f"geoff3d-ray: a chunk failed after {args.max_retries} retries: {e.cause}\n"
+            f"(the chunks done are kept in {args.out}; run the same command again to resume)"
+        )
     sys.stdout.write(out)
 
 
