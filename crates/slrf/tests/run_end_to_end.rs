@@ -408,3 +408,55 @@ fn level_synchronous_propagation_is_the_same_for_every_worker_count() {
         "sequential gives more priors"
     );
 }
+
+/// The staged run's task graph: a chunk depends on the chunks of earlier levels that share a
+/// view with it, and on none without propagation (the priors are then all it reads).
+#[test]
+fn the_task_graph_follows_the_levels_and_the_shared_views() {
+    use geoff3d_slrf::run::levels::{propagation_levels, PropagationOrder};
+    let (scene, plan) = load();
+    let p = SimulatedPredictor::new(&scene, Profile::anchored()).unwrap();
+    let out = tempfile::tempdir().unwrap();
+    let mut s = RunSettings::with_align(geoff3d_slrf::run::AlignChoice::Ga, 1);
+    s.propagation_order = PropagationOrder::Level;
+    fn req<'a>(
+        scene: &'a Scene,
+        plan: &'a Plan,
+        p: &'a dyn Predictor,
+        s: &'a RunSettings,
+        out: &'a Path,
+    ) -> RunRequest<'a> {
+        RunRequest {
+            scene,
+            plan,
+            predictor: p,
+            settings: s,
+            out,
+            mode: OutputMode::Fresh,
+            timings_before: vec![],
+            report_extra: Default::default(),
+        }
+    }
+    let dag = geoff3d_slrf::run::stage::dag(&req(&scene, &plan, &p, &s, out.path()));
+    let levels = propagation_levels(&plan.chunks);
+    assert_eq!(dag.levels, levels.last().unwrap() + 1);
+    let views: Vec<Vec<usize>> = plan.chunks.iter().map(|c| c.all_views()).collect();
+    for (k, c) in dag.chunks.iter().enumerate() {
+        assert_eq!(c.level, levels[k]);
+        let expected: Vec<usize> = (0..k)
+            .filter(|&j| levels[j] < levels[k] && views[j].iter().any(|v| views[k].contains(v)))
+            .collect();
+        assert_eq!(c.depends_on, expected, "chunk {k}");
+    }
+    assert!(dag.chunks.iter().any(|c| !c.depends_on.is_empty()));
+    let mut off = s.clone();
+    off.propagation = false;
+    let independent = geoff3d_slrf::run::stage::dag(&req(&scene, &plan, &p, &off, out.path()));
+    assert!(independent.chunks.iter().all(|c| c.depends_on.is_empty()));
+    // The sequential rule cannot be staged.
+    let mut sequential = s.clone();
+    sequential.propagation_order = PropagationOrder::Sequential;
+    let e = geoff3d_slrf::run::stage::prepare(&req(&scene, &plan, &p, &sequential, out.path()))
+        .unwrap_err();
+    assert!(e.to_string().contains("--propagation-order level"), "{e}");
+}
