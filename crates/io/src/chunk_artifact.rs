@@ -171,19 +171,14 @@ impl ChunkArtifact {
         let st = safetensors::SafeTensors::deserialize(bytes).map_err(|e| bad(e.to_string()))?;
         let (_, header) =
             safetensors::SafeTensors::read_metadata(bytes).map_err(|e| bad(e.to_string()))?;
-        let meta_text = header
-            .metadata()
-            .as_ref()
-            .and_then(|m| m.get("geoff3d"))
-            .ok_or_else(|| bad("no geoff3d metadata".into()))?;
-        let meta: ArtifactMeta =
-            serde_json::from_str(meta_text).map_err(|e| bad(format!("metadata: {e}")))?;
-        if meta.version != ARTIFACT_VERSION {
-            return Err(bad(format!(
-                "layout version {} (this build reads {ARTIFACT_VERSION})",
-                meta.version
-            )));
-        }
+        let meta = parse_meta(
+            header
+                .metadata()
+                .as_ref()
+                .and_then(|m| m.get("geoff3d"))
+                .map(String::as_str),
+            &bad,
+        )?;
         let tensor = |name: &str, dtype: Dtype, shape: &[usize]| -> Result<Vec<u8>> {
             let t = st
                 .tensor(name)
@@ -247,6 +242,42 @@ impl ChunkArtifact {
         let bytes = std::fs::read(path).map_err(|e| IoError::io(path, e))?;
         Self::decode(&bytes, path)
     }
+
+    /// The metadata alone, from the safetensors header (the tensors are not read): enough to
+    /// tell which run and chunk a file belongs to.
+    pub fn read_meta(path: &Path) -> Result<ArtifactMeta> {
+        use std::io::Read;
+        let bad = |m: String| IoError::format(path, format!("chunk artifact: {m}"));
+        let mut file = std::fs::File::open(path).map_err(|e| IoError::io(path, e))?;
+        let mut len = [0u8; 8];
+        file.read_exact(&mut len)
+            .map_err(|e| IoError::io(path, e))?;
+        let len = u64::from_le_bytes(len);
+        // safetensors caps its header at 100 MB.
+        if len > 100_000_000 {
+            return Err(bad(format!("header of {len} bytes")));
+        }
+        let mut header = vec![0u8; len as usize];
+        file.read_exact(&mut header)
+            .map_err(|e| IoError::io(path, e))?;
+        let header: serde_json::Value =
+            serde_json::from_slice(&header).map_err(|e| bad(format!("header: {e}")))?;
+        parse_meta(header["__metadata__"]["geoff3d"].as_str(), &bad)
+    }
+}
+
+/// The geoff3d metadata of an artifact's header, of this build's layout version.
+fn parse_meta(text: Option<&str>, bad: &dyn Fn(String) -> IoError) -> Result<ArtifactMeta> {
+    let text = text.ok_or_else(|| bad("no geoff3d metadata".into()))?;
+    let meta: ArtifactMeta =
+        serde_json::from_str(text).map_err(|e| bad(format!("metadata: {e}")))?;
+    if meta.version != ARTIFACT_VERSION {
+        return Err(bad(format!(
+            "layout version {} (this build reads {ARTIFACT_VERSION})",
+            meta.version
+        )));
+    }
+    Ok(meta)
 }
 
 impl ChunkArtifact {
@@ -318,6 +349,10 @@ mod tests {
         let b = ChunkArtifact::read(&p).unwrap();
         assert_eq!(a, b);
         assert_eq!(a.encode().unwrap(), b.encode().unwrap());
+        // The header alone gives the same metadata; a file that is not an artifact does not.
+        assert_eq!(ChunkArtifact::read_meta(&p).unwrap(), a.meta);
+        std::fs::write(&p, b"not an artifact at all").unwrap();
+        assert!(ChunkArtifact::read_meta(&p).is_err());
     }
 
     #[test]

@@ -190,12 +190,9 @@ fn maps(run_dir: &Path, r: &RunReport) -> String {
                 preview::dsm_relief(&raster, cell)
             });
         if let Some((canvas, [lo, hi])) = picture {
-            let _ = write!(
-                figures,
-                "<figure>{}<figcaption>DSM ({}): {} × {} cells of {} m, EPSG:{}{}; colours \
-                 {lo:.1}–{hi:.1} m (2nd–98th percentile), shaded from the north-west. \
-                 Heights: {}.</figcaption></figure>",
-                png(&canvas.png_bytes(), "DSM preview", "map"),
+            let caption = format!(
+                "DSM ({}): {} × {} cells of {} m, EPSG:{}{}; colours {lo:.1}–{hi:.1} m (2nd–98th \
+                 percentile), shaded from the north-west. Heights: {}.",
                 escape(&d.file),
                 d.width,
                 d.height,
@@ -205,6 +202,7 @@ fn maps(run_dir: &Path, r: &RunReport) -> String {
                     .map_or(String::new(), |v| format!(" + EPSG:{v}")),
                 escape(&d.heights)
             );
+            figures.push_str(&figure(&canvas, "DSM preview", &caption));
         }
     }
     if let Some(o) = &r.outputs.ortho {
@@ -212,12 +210,9 @@ fn maps(run_dir: &Path, r: &RunReport) -> String {
             .ok()
             .and_then(|raster| preview::ortho_picture(&raster));
         if let Some(canvas) = picture {
-            let _ = write!(
-                figures,
-                "<figure>{}<figcaption>True orthophoto ({}): {} × {} cells of {} m from {} \
-                 views; {} cells coloured, {} blended across views, {} hidden from every \
-                 view.</figcaption></figure>",
-                png(&canvas.png_bytes(), "orthophoto preview", "map"),
+            let caption = format!(
+                "True orthophoto ({}): {} × {} cells of {} m from {} views; {} cells coloured, {} \
+                 blended across views, {} hidden from every view.",
                 escape(&o.file),
                 o.width,
                 o.height,
@@ -227,6 +222,7 @@ fn maps(run_dir: &Path, r: &RunReport) -> String {
                 o.counts.cells_blended,
                 o.counts.cells_all_hidden
             );
+            figures.push_str(&figure(&canvas, "orthophoto preview", &caption));
         }
     }
     let mut s = if figures.is_empty() {
@@ -249,6 +245,14 @@ fn maps(run_dir: &Path, r: &RunReport) -> String {
         );
     }
     s
+}
+
+/// A map preview with its caption (already HTML).
+fn figure(canvas: &geoff3d_io::raster::Canvas, alt: &str, caption: &str) -> String {
+    format!(
+        "<figure>{}<figcaption>{caption}</figcaption></figure>",
+        png(&canvas.png_bytes(), alt, "map")
+    )
 }
 
 fn priors(run_dir: &Path, scene: Result<&Scene, String>) -> String {

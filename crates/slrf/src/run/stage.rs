@@ -11,7 +11,7 @@ use super::{fingerprint, prepare_output, RunRequest};
 use crate::error::SlrfError;
 use geoff3d_io::chunk_artifact::{artifact_path, ChunkArtifact};
 use serde::{Deserialize, Serialize};
-use std::collections::HashSet;
+use std::collections::{BTreeSet, HashMap};
 use std::path::{Path, PathBuf};
 
 pub const DAG_FILE: &str = "dag.json";
@@ -45,24 +45,39 @@ pub fn dag(req: &RunRequest) -> Dag {
     let caps = req.predictor.capabilities();
     let bootstrap = intrinsics_policy(req.scene, plan, &caps) == IntrinsicsPolicy::Bootstrap;
     let propagate = req.settings.propagation && caps.depth_prior;
-    let views: Vec<HashSet<usize>> = plan
-        .chunks
-        .iter()
-        .map(|c| c.all_views().into_iter().collect())
-        .collect();
+    let views: Vec<Vec<usize>> = plan.chunks.iter().map(|c| c.all_views()).collect();
+    // The chunks holding each view, ascending: a chunk's dependencies come from its views'
+    // lists rather than from every earlier chunk (16k chunks at 200k views).
+    let mut holders: HashMap<usize, Vec<usize>> = HashMap::new();
+    for (k, vs) in views.iter().enumerate() {
+        for &v in vs {
+            holders.entry(v).or_default().push(k);
+        }
+    }
     let chunks = plan
         .chunks
         .iter()
         .enumerate()
-        .map(|(k, c)| DagChunk {
-            id: c.id,
-            key: c.key.clone(),
-            level: levels[k],
-            views: views[k].len(),
-            depends_on: (0..k)
-                .filter(|&j| levels[j] < levels[k])
-                .filter(|&j| bootstrap || (propagate && !views[j].is_disjoint(&views[k])))
-                .collect(),
+        .map(|(k, c)| {
+            let depends_on: Vec<usize> = if bootstrap {
+                (0..k).filter(|&j| levels[j] < levels[k]).collect()
+            } else if propagate {
+                let shared: BTreeSet<usize> = views[k]
+                    .iter()
+                    .flat_map(|v| holders[v].iter().copied())
+                    .filter(|&j| j < k && levels[j] < levels[k])
+                    .collect();
+                shared.into_iter().collect()
+            } else {
+                Vec::new()
+            };
+            DagChunk {
+                id: c.id,
+                key: c.key.clone(),
+                level: levels[k],
+                views: views[k].len(),
+                depends_on,
+            }
         })
         .collect();
     Dag {
@@ -114,23 +129,17 @@ fn chunks_dir(out: &Path) -> PathBuf {
     out.join("chunks")
 }
 
-/// Whether chunk `k`'s artifact for this run is on disk and readable.
+/// Whether chunk `k`'s artifact for this run is on disk (its header says so; writes are
+/// atomic, so a file there is whole).
 fn done(out: &Path, k: usize, fp: &str) -> bool {
-    ChunkArtifact::read(&artifact_path(&chunks_dir(out), k))
-        .is_ok_and(|a| a.meta.run_fingerprint == fp)
+    ChunkArtifact::read_meta(&artifact_path(&chunks_dir(out), k))
+        .is_ok_and(|m| m.run_fingerprint == fp && m.chunk_id == k)
 }
 
 /// Predicts chunk `k` of a prepared run and writes its artifact; one already done is kept.
 pub fn chunk(req: &RunRequest, k: usize) -> Result<ChunkTask, SlrfError> {
     check_level(req)?;
-    let d = dag(req);
-    let Some(task) = d.chunks.get(k) else {
-        return Err(SlrfError::Setting(format!(
-            "chunk {k}: the plan has chunks 0 to {}",
-            d.chunks.len().saturating_sub(1)
-        )));
-    };
-    let recorded: Dag = std::fs::read_to_string(req.out.join(DAG_FILE))
+    let d: Dag = std::fs::read_to_string(req.out.join(DAG_FILE))
         .ok()
         .and_then(|t| serde_json::from_str(&t).ok())
         .ok_or_else(|| {
@@ -139,14 +148,20 @@ pub fn chunk(req: &RunRequest, k: usize) -> Result<ChunkTask, SlrfError> {
                 req.out.display()
             ))
         })?;
-    if recorded.fingerprint != d.fingerprint {
+    let fp = fingerprint(req.plan, &req.predictor.name(), req.settings);
+    if d.fingerprint != fp {
         return Err(SlrfError::Run(format!(
-            "{}: prepared for other inputs or settings (fingerprint {} there, {} now)",
+            "{}: prepared for other inputs or settings (fingerprint {} there, {fp} now)",
             req.out.display(),
-            recorded.fingerprint,
             d.fingerprint
         )));
     }
+    let Some(task) = d.chunks.get(k) else {
+        return Err(SlrfError::Setting(format!(
+            "chunk {k}: the plan has chunks 0 to {}",
+            d.chunks.len().saturating_sub(1)
+        )));
+    };
     if done(req.out, k, &d.fingerprint) {
         return Ok(ChunkTask::Kept);
     }
