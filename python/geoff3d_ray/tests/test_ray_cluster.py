@@ -46,6 +46,17 @@ def chunks_done(run_dir):
     return sum(f.endswith(".safetensors") for f in os.listdir(d)) if os.path.isdir(d) else 0
 
 
+def worker_not_driving(workers):
+    """A worker node the driver is not attached to: on one machine every node has the same
+    address, so Ray may attach the driver to any of them, and removing that one would end the
+    driver rather than test a lost worker."""
+    driver = ray._private.worker.global_worker.node._raylet_socket_name
+    others = [w for w in workers if w._raylet_socket_name != driver]
+    if not others:
+        raise RuntimeError("every worker node is the driver's node")
+    return others[0]
+
+
 def main():
     views = sys.argv[1] if len(sys.argv) > 1 else "300"
     g = geoff3d_binary()
@@ -83,8 +94,11 @@ def main():
             def kill_a_worker():
                 while chunks_done(killed) < 3:
                     time.sleep(0.05)
-                cluster.remove_node(workers[0], allow_graceful=False)
-                state["killed_at"] = chunks_done(killed)
+                try:
+                    cluster.remove_node(worker_not_driving(workers), allow_graceful=False)
+                    state["killed_at"] = chunks_done(killed)
+                except Exception as e:  # reported by the assertion below, not lost in a thread
+                    state["kill_error"] = repr(e)
 
             killer = threading.Thread(target=kill_a_worker, daemon=True)
             killer.start()
@@ -92,7 +106,7 @@ def main():
             run_on_ray(scene, killed, FLAGS, cluster.address, log=lambda s: None)
             t_killed = time.monotonic() - t
             killer.join(timeout=60)
-            assert "killed_at" in state, "the worker was not killed during the run"
+            assert "killed_at" in state, f"no worker was killed during the run: {state}"
             same_outputs(whole, killed)
             print(
                 f"ray, a worker killed after {state['killed_at']} chunks: byte-identical "
