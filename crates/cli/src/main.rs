@@ -46,7 +46,7 @@ enum Command {
 }
 
 fn main() {
-    geoff3d_model::allocator::keep_freed_memory();
+    geoff3d_core::allocator::keep_freed_memory();
     tracing_subscriber::fmt()
         .with_env_filter(
             tracing_subscriber::EnvFilter::try_from_env("GEOFF3D_LOG")

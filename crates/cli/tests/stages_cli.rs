@@ -1,12 +1,47 @@
 //! A reconstruction in stages (`geoff3d run prepare|chunk|finish`) gives the same bytes as
 //! `geoff3d reconstruct --propagation-order level` in one process, whatever order the chunks of
 //! a level run in; a chunk waits for its dependencies, a chunk run twice is kept, a chunk
-//! predicted again writes the same artifact, and `finish` refuses an unfinished run.
+//! predicted again writes the same artifact, and `finish` refuses an unfinished run. Fused as
+//! band tasks (`run align`, `run fuse`, in any order), the outputs are the same bytes again.
 
 mod common;
 
 use common::*;
 use std::path::Path;
+
+const NO_ARGS: &[&str] = &[];
+
+/// `geoff3d run STAGE RUN ARGS…`.
+fn run_stage<S: AsRef<std::ffi::OsStr>>(
+    stage: &str,
+    run: &Path,
+    args: &[S],
+) -> std::process::Output {
+    geoff3d()
+        .args(["run", stage])
+        .arg(run)
+        .args(args)
+        .output()
+        .unwrap()
+}
+
+fn same_outputs(a: &Path, b: &Path) {
+    for f in [
+        "points.ply",
+        "points.laz",
+        "points.copc.laz",
+        "cameras.json",
+        "dsm.tif",
+        "orthophoto.tif",
+        "sparse/0/images.txt",
+        "sparse/0/points3D.txt",
+    ] {
+        assert!(
+            std::fs::read(a.join(f)).unwrap() == std::fs::read(b.join(f)).unwrap(),
+            "{f} differs"
+        );
+    }
+}
 
 fn dag(run: &Path) -> serde_json::Value {
     serde_json::from_str(&std::fs::read_to_string(run.join("dag.json")).unwrap()).unwrap()
@@ -22,7 +57,17 @@ fn staged_run_is_byte_identical_to_one_process() {
         .arg(&scene)
         .output()
         .unwrap());
-    let flags = ["--max-views", "12", "--seed", "2", "--perturb", "paper"];
+    // A fine voxel, so that the fusion grid's tiles (128 voxels) make several bands.
+    let flags = [
+        "--max-views",
+        "12",
+        "--seed",
+        "2",
+        "--perturb",
+        "paper",
+        "--voxel",
+        "0.02",
+    ];
     let whole = dir.path().join("whole");
     ok(&geoff3d()
         .arg("reconstruct")
@@ -52,19 +97,10 @@ fn staged_run_is_byte_identical_to_one_process() {
         .iter()
         .find(|c| !c["depends_on"].as_array().unwrap().is_empty())
         .unwrap();
-    let fail = geoff3d()
-        .args(["run", "chunk"])
-        .arg(&staged)
-        .arg(dependent["id"].to_string())
-        .output()
-        .unwrap();
+    let fail = run_stage("chunk", &staged, &[dependent["id"].to_string()]);
     assert!(!fail.status.success());
     assert!(String::from_utf8_lossy(&fail.stderr).contains("a dependency"));
-    let fail = geoff3d()
-        .args(["run", "finish"])
-        .arg(&staged)
-        .output()
-        .unwrap();
+    let fail = run_stage("finish", &staged, NO_ARGS);
     assert!(String::from_utf8_lossy(&fail.stderr).contains("not done yet"));
 
     // Level by level, each level's chunks in reverse order.
@@ -76,55 +112,43 @@ fn staged_run_is_byte_identical_to_one_process() {
             .map(|c| c["id"].to_string())
             .collect();
         ids.reverse();
-        ok(&geoff3d()
-            .args(["run", "chunk"])
-            .arg(&staged)
-            .args(&ids)
-            .output()
-            .unwrap());
+        ok(&run_stage("chunk", &staged, &ids));
     }
     // Done once: kept; predicted again: the same artifact.
-    let again = ok(&geoff3d()
-        .args(["run", "chunk"])
-        .arg(&staged)
-        .arg("1")
-        .output()
-        .unwrap());
+    let again = ok(&run_stage("chunk", &staged, &["1"]));
     assert!(again.contains("kept"), "{again}");
     let artifact = staged.join("chunks/chunk_00001.safetensors");
     let before = std::fs::read(&artifact).unwrap();
     std::fs::remove_file(&artifact).unwrap();
-    ok(&geoff3d()
-        .args(["run", "chunk"])
-        .arg(&staged)
-        .arg("1")
-        .output()
-        .unwrap());
+    ok(&run_stage("chunk", &staged, &["1"]));
     assert!(
         std::fs::read(&artifact).unwrap() == before,
         "artifact rewritten identically"
     );
 
-    ok(&geoff3d()
-        .args(["run", "finish"])
-        .arg(&staged)
-        .output()
-        .unwrap());
-    for f in [
-        "points.ply",
-        "points.laz",
-        "points.copc.laz",
-        "cameras.json",
-        "dsm.tif",
-        "orthophoto.tif",
-        "sparse/0/images.txt",
-        "sparse/0/points3D.txt",
-    ] {
-        assert!(
-            std::fs::read(whole.join(f)).unwrap() == std::fs::read(staged.join(f)).unwrap(),
-            "{f} differs"
-        );
+    ok(&run_stage("finish", &staged, NO_ARGS));
+    same_outputs(&whole, &staged);
+
+    // Fusion as band tasks: align, the bands in reverse order, finish: the same bytes again.
+    let out = ok(&run_stage("align", &staged, &["--bands", "3"]));
+    assert!(out.contains("bands"), "{out}");
+    let plan: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(staged.join("fused/fusion.json")).unwrap())
+            .unwrap();
+    let n = plan["bands"].as_array().unwrap().len();
+    assert!(n >= 2, "{plan}");
+    for b in (0..n).rev() {
+        ok(&run_stage("fuse", &staged, &[b.to_string()]));
     }
+    let again = ok(&run_stage("fuse", &staged, &["0"]));
+    assert!(again.contains("kept"), "{again}");
+    let fail = run_stage("fuse", &staged, &[n.to_string()]);
+    assert!(String::from_utf8_lossy(&fail.stderr).contains("bands 0 to"));
+    std::fs::remove_file(staged.join("points.ply")).unwrap();
+    ok(&run_stage("finish", &staged, NO_ARGS));
+    same_outputs(&whole, &staged);
+    let report = std::fs::read_to_string(staged.join("report.json")).unwrap();
+    assert!(report.contains(&format!("fused in {n} bands")), "{report}");
     // Sequential propagation cannot be staged.
     let fail = geoff3d()
         .args(["run", "prepare"])

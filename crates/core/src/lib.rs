@@ -9,6 +9,7 @@
 // `!(x > 0.0)` is deliberate: unlike `x <= 0.0` it is also true for NaN, which must be refused.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
+pub mod allocator;
 pub mod camera;
 pub mod depth_map;
 pub mod gasim;

@@ -209,7 +209,7 @@ fn with_priors(
 }
 
 fn main() {
-    geoff3d_model::allocator::keep_freed_memory();
+    geoff3d_core::allocator::keep_freed_memory();
     let args: Vec<String> = std::env::args().skip(1).collect();
     let case = args.first().cloned().unwrap_or_else(|| "pi3_tiny".into());
     let weights = option(&args, "--weights").map(PathBuf::from);

@@ -6,7 +6,6 @@
 //! Sizes come from a [`config::ModelConfig`]: the parity fixtures' `config.json` or the presets of
 //! the released models.
 
-pub mod allocator;
 pub mod attention;
 pub mod bf16_round;
 pub mod blocks;

@@ -14,7 +14,7 @@ def main(argv=None):
     parser = argparse.ArgumentParser(
         prog="geoff3d-ray",
         description="Reconstruct SCENE into RUN on a Ray cluster: one task per chunk, following "
-        "RUN/dag.json. RUN must be on a filesystem every node sees at the same path. Other "
+        "RUN/dag.json, then one per fusion band. RUN must be on a filesystem every node sees at the same path. Other "
         "flags are passed to `geoff3d run prepare` (any flag of `geoff3d reconstruct`).",
     )
     parser.add_argument("scene")
@@ -22,7 +22,15 @@ def main(argv=None):
     parser.add_argument("--address", default="auto", help="Ray cluster address (default: auto)")
     parser.add_argument("--num-cpus", type=float, default=1, help="CPUs per chunk task")
     parser.add_argument("--num-gpus", type=float, default=0, help="GPUs per chunk task")
-    parser.add_argument("--max-retries", type=int, default=3, help="retries of a failed chunk")
+    parser.add_argument(
+        "--max-retries", type=int, default=3, help="retries of a failed chunk or band task"
+    )
+    parser.add_argument(
+        "--fusion-bands",
+        type=int,
+        default=None,
+        help="bands of tile rows the fusion is cut into, one task each (default: one per 16 chunks)",
+    )
     args, flags = parser.parse_known_args(argv)
     try:
         out = run_on_ray(
@@ -33,6 +41,7 @@ def main(argv=None):
             num_cpus=args.num_cpus,
             num_gpus=args.num_gpus,
             max_retries=args.max_retries,
+            fusion_bands=args.fusion_bands,
             log=lambda line: print(line, file=sys.stderr, flush=True),
         )
     except subprocess.CalledProcessError as e:
@@ -42,8 +51,9 @@ def main(argv=None):
         )
     except ray.exceptions.RayTaskError as e:
         sys.exit(
-            f"geoff3d-ray: a chunk failed after {args.max_retries} retries: {e.cause}\n"
-            f"(the chunks done are kept in {args.out}; run the same command again to resume)"
+            f"geoff3d-ray: a task failed after {args.max_retries} retries: {e.cause}\n"
+            f"(the chunks and bands done are kept in {args.out}; run the same command again to "
+            "resume)"
         )
     sys.stdout.write(out)
 

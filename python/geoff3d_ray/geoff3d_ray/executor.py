@@ -2,7 +2,9 @@
 
 Every chunk is one task that runs `geoff3d run chunk RUN ID` on whichever node Ray picks; a
 task is submitted with the object references of the chunks it depends on, so Ray starts it only
-when they are done. The run directory must be on a filesystem every node sees at the same path
+when they are done. Then the driver aligns the chunks (`geoff3d run align`), every band of tile
+rows of the fusion grid is one task (`geoff3d run fuse RUN BAND`), and the driver finishes
+(exports) with the bands' clouds. The run directory must be on a filesystem every node sees at the same path
 (NFS, a cluster filesystem, or one machine). A task that fails (the command fails, or its node
 dies) is retried by Ray; `geoff3d run chunk` keeps a chunk already written, so a retry after a
 lost result costs nothing and writes nothing twice.
@@ -26,24 +28,24 @@ def geoff3d_binary():
     return path
 
 
-def _chunk_command(run_dir, chunk_id):
+def _stage_command(stage, run_dir, task_id):
     return [
         os.environ.get("GEOFF3D") or shutil.which("geoff3d") or "geoff3d",
         "run",
-        "chunk",
+        stage,
         run_dir,
-        str(chunk_id),
+        str(task_id),
     ]
 
 
 @ray.remote
-def _chunk_task(run_dir, chunk_id, *dependencies):
-    """One chunk; `dependencies` are the results of the chunks it reads (Ray resolves them
-    before the task starts, which is the point of passing them)."""
-    done = subprocess.run(_chunk_command(run_dir, chunk_id), capture_output=True, text=True)
+def _stage_task(stage, run_dir, task_id, *dependencies):
+    """One chunk or band; `dependencies` are the results of the tasks it reads (Ray resolves
+    them before the task starts, which is the point of passing them)."""
+    done = subprocess.run(_stage_command(stage, run_dir, task_id), capture_output=True, text=True)
     if done.returncode != 0:
-        raise RuntimeError(f"chunk {chunk_id}: {done.stderr.strip() or done.stdout.strip()}")
-    return chunk_id
+        raise RuntimeError(f"{stage} {task_id}: {done.stderr.strip() or done.stdout.strip()}")
+    return task_id
 
 
 def _eta(done, total, started):
@@ -54,8 +56,19 @@ def _eta(done, total, started):
     return f"ETA {int(left // 60)} min {int(left % 60):02d} s"
 
 
-def run_on_ray(scene, run_dir, flags, address, num_cpus=1, num_gpus=0, max_retries=3, log=print):
-    """Prepare, run every chunk as a Ray task, finish. Returns the finish command's output."""
+def run_on_ray(
+    scene,
+    run_dir,
+    flags,
+    address,
+    num_cpus=1,
+    num_gpus=0,
+    max_retries=3,
+    fusion_bands=None,
+    log=print,
+):
+    """Prepare; the chunks as Ray tasks; align; the fusion bands as Ray tasks; finish. Returns
+    the finish command's output."""
     binary = geoff3d_binary()
     run_dir = os.path.abspath(run_dir)
     prepare = [binary, "run", "prepare", scene, "--out", run_dir, *flags]
@@ -66,26 +79,44 @@ def run_on_ray(scene, run_dir, flags, address, num_cpus=1, num_gpus=0, max_retri
         dag = json.load(f)
     if not ray.is_initialized():
         ray.init(address=address, log_to_driver=False)
-    task = _chunk_task.options(
+    task = _stage_task.options(
         num_cpus=num_cpus, num_gpus=num_gpus, max_retries=max_retries, retry_exceptions=True
     )
     refs = {}
     for chunk in dag["chunks"]:  # ids ascending: dependencies are submitted first
         deps = [refs[d] for d in chunk["depends_on"]]
-        refs[chunk["id"]] = task.remote(run_dir, chunk["id"], *deps)
-    pending = list(refs.values())
-    total, done, started = len(pending), 0, time.monotonic()
-    log(f"[chunks] {total} chunks in {dag['levels']} levels on Ray at {address}")
-    while pending:
-        ready, pending = ray.wait(pending, num_returns=1, timeout=30)
-        for ref in ready:
-            ray.get(ref)  # raises when a chunk failed after its retries
-            done += 1
-        rate = done / max(time.monotonic() - started, 1e-9)
-        log(
-            f"[chunks] {done}/{total} ({100 * done // total}%), {rate:.2f} chunks/s, {_eta(done, total, started)}"
-        )
+        refs[chunk["id"]] = task.remote("chunk", run_dir, chunk["id"], *deps)
+    log(f"[chunks] {len(refs)} chunks in {dag['levels']} levels on Ray at {address}")
+    _wait_all("chunks", list(refs.values()), log)
+    align = [binary, "run", "align", run_dir]
+    if fusion_bands:
+        align += ["--bands", str(fusion_bands)]
+    subprocess.run(align, check=True, capture_output=True, text=True)
+    with open(os.path.join(run_dir, "fused", "fusion.json")) as f:
+        bands = json.load(f)["bands"]
+    # Fusion is CPU work: a band task asks for CPUs only, whatever the chunks needed.
+    band_task = _stage_task.options(
+        num_cpus=num_cpus, num_gpus=0, max_retries=max_retries, retry_exceptions=True
+    )
+    band_refs = [band_task.remote("fuse", run_dir, b) for b in range(len(bands))]
+    log(f"[fusion] {len(band_refs)} bands of tile rows on Ray")
+    _wait_all("fusion", band_refs, log)
     finish = subprocess.run(
         [binary, "run", "finish", run_dir], check=True, capture_output=True, text=True
     )
     return finish.stdout
+
+
+def _wait_all(what, pending, log):
+    """Waits for every task, with progress; raises when one failed after its retries."""
+    total, done, started = len(pending), 0, time.monotonic()
+    while pending:
+        ready, pending = ray.wait(pending, num_returns=1, timeout=30)
+        for ref in ready:
+            ray.get(ref)
+            done += 1
+        rate = done / max(time.monotonic() - started, 1e-9)
+        log(
+            f"[{what}] {done}/{total} ({100 * done // total}%), {rate:.2f} tasks/s, "
+            f"{_eta(done, total, started)}"
+        )

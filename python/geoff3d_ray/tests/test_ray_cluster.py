@@ -1,13 +1,14 @@
 """A local Ray cluster (a head and two worker nodes on this machine) reconstructs a simulated
 block with the simulated predictor; the outputs are byte-identical to `geoff3d reconstruct
 --propagation-order level` on the same scene, also when a worker node is killed in the middle
-of the run. Run from the repository root:
+of the run. The chunks and the fusion bands are Ray tasks. Run from the repository root:
 
     target/ray-venv/bin/pip install -e python/geoff3d_ray
     target/ray-venv/bin/python python/geoff3d_ray/tests/test_ray_cluster.py [VIEWS]
 
 with `geoff3d` on PATH or GEOFF3D=target/release/geoff3d. Prints what it measured."""
 
+import json
 import os
 import subprocess
 import sys
@@ -39,6 +40,15 @@ def same_outputs(a, b):
         with open(os.path.join(a, f), "rb") as x, open(os.path.join(b, f), "rb") as y:
             if x.read() != y.read():
                 raise AssertionError(f"{f} differs between {a} and {b}")
+
+
+def fusion_bands_used(run_dir):
+    """How many fusion bands the finish read (its report says so), failing if it fused alone."""
+    with open(os.path.join(run_dir, "report.json")) as f:
+        notes = json.load(f)["notes"]
+    used = [n for n in notes if n.startswith("fused in ")]
+    assert used, f"the finish did not use the fusion bands: {notes}"
+    return int(used[0].split()[2])
 
 
 def chunks_done(run_dir):
@@ -83,10 +93,14 @@ def main():
         try:
             on_ray = os.path.join(tmp, "ray")
             t = time.monotonic()
-            run_on_ray(scene, on_ray, FLAGS, cluster.address, log=lambda s: None)
+            run_on_ray(scene, on_ray, FLAGS, cluster.address, fusion_bands=3, log=lambda s: None)
             t_ray = time.monotonic() - t
             same_outputs(whole, on_ray)
-            print(f"ray, 2 workers: byte-identical ({t_ray:.1f} s; one process {t_whole:.1f} s)")
+            bands = fusion_bands_used(on_ray)
+            print(
+                f"ray, 2 workers, fusion in {bands} band tasks: byte-identical "
+                f"({t_ray:.1f} s; one process {t_whole:.1f} s)"
+            )
 
             killed = os.path.join(tmp, "killed")
             state = {}
@@ -103,7 +117,7 @@ def main():
             killer = threading.Thread(target=kill_a_worker, daemon=True)
             killer.start()
             t = time.monotonic()
-            run_on_ray(scene, killed, FLAGS, cluster.address, log=lambda s: None)
+            run_on_ray(scene, killed, FLAGS, cluster.address, fusion_bands=3, log=lambda s: None)
             t_killed = time.monotonic() - t
             killer.join(timeout=60)
             assert "killed_at" in state, f"no worker was killed during the run: {state}"

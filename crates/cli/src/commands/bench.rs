@@ -17,7 +17,8 @@ pub enum BenchCommand {
     /// Every file parser under a seeded mutation fuzzer for a fixed budget (zero panics).
     Fuzz(crate::commands::bench_fuzz::FuzzArgs),
     /// Projected wall time of a staged run on 1 / 8 / 64 GPUs: the planner's levels on synthetic
-    /// grids × a measured chunk time, plus the finish (a scale model, not a run).
+    /// grids × a measured chunk time, the fusion bands spread over the same nodes, plus the
+    /// rest of the finish on one machine (a scale model, not a run).
     Distributed {
         /// View counts, comma-separated.
         #[arg(long, value_delimiter = ',', default_value = "2000,20000,200000")]
@@ -28,10 +29,15 @@ pub enum BenchCommand {
         /// Seconds per chunk (measure it: `bench scale` prints the predictor time per chunk).
         #[arg(long)]
         chunk_seconds: f64,
-        /// Seconds of `run finish` per 1,000 views (alignment, fusion, exports, maps; measured
-        /// by `bench scale`), scaled linearly with the views.
+        /// Seconds per 1,000 views of the work on one machine after the chunks: alignment,
+        /// exports, maps, and the fusion too unless given as bands (measured by `bench scale`),
+        /// scaled linearly with the views.
         #[arg(long)]
         finish_seconds_per_1000_views: f64,
+        /// Seconds per 1,000 views of the fusion band tasks, summed (`run fuse` of every band;
+        /// measured on a staged run): spread over the nodes, one band per GPU's node at a time.
+        #[arg(long, default_value_t = 0.0)]
+        band_seconds_per_1000_views: f64,
         /// Most views per chunk.
         #[arg(long, default_value_t = 30)]
         max_views: usize,
@@ -66,12 +72,13 @@ pub fn run(cmd: BenchCommand) -> Result<()> {
             gpus,
             chunk_seconds,
             finish_seconds_per_1000_views,
+            band_seconds_per_1000_views,
             max_views,
         } => bench_distributed(
             &views,
             &gpus,
             chunk_seconds,
-            finish_seconds_per_1000_views,
+            (finish_seconds_per_1000_views, band_seconds_per_1000_views),
             max_views,
         ),
     }
@@ -110,16 +117,21 @@ fn bench_plan(sizes: &[usize], repeat: usize, max_views: usize) -> Result<()> {
 }
 
 /// The critical path of a staged run: the levels run one after the other, a level of n chunks
-/// on G GPUs takes ceil(n / G) chunk times; then the finish on one machine.
+/// on G GPUs takes ceil(n / G) chunk times; then the B fusion bands of equal share, ceil(B / G)
+/// at a time; then the rest of the finish on one machine.
 fn bench_distributed(
     sizes: &[usize],
     gpus: &[usize],
     chunk_seconds: f64,
-    finish_per_1000: f64,
+    (finish_per_1000, bands_per_1000): (f64, f64),
     max_views: usize,
 ) -> Result<()> {
-    if !(chunk_seconds > 0.0 && finish_per_1000 >= 0.0) || gpus.contains(&0) {
-        anyhow::bail!("--chunk-seconds must be positive, --gpus at least 1");
+    if !(chunk_seconds > 0.0 && finish_per_1000 >= 0.0 && bands_per_1000 >= 0.0)
+        || gpus.contains(&0)
+    {
+        anyhow::bail!(
+            "--chunk-seconds must be positive, the finish and band times not negative, --gpus at least 1"
+        );
     }
     let settings = PlanSettings {
         max_views,
@@ -127,15 +139,19 @@ fn bench_distributed(
     };
     println!(
         "Projected wall time of a staged run (SCALE MODEL): {chunk_seconds} s per chunk, \
-         finish {finish_per_1000} s per 1,000 views; synthetic lawnmower grids, M = {max_views}"
+         fusion bands {bands_per_1000} s and the rest of the finish {finish_per_1000} s per \
+         1,000 views; synthetic lawnmower grids, M = {max_views}"
     );
     println!();
-    print!("| views | chunks | levels | widest level | finish (s) |");
+    print!("| views | chunks | levels | widest level | bands | band work (s) | one-machine finish (s) |");
     for g in gpus {
         print!(" {g} GPU{} (s) |", if *g == 1 { "" } else { "s" });
     }
     println!();
-    println!("|---:|---:|---:|---:|---:|{}", "---:|".repeat(gpus.len()));
+    println!(
+        "|---:|---:|---:|---:|---:|---:|---:|{}",
+        "---:|".repeat(gpus.len())
+    );
     for &n in sizes {
         let plan = plan_scene(&grid_scene(n, 100.0), &settings, &|_, _| {})?;
         let levels = geoff3d_slrf::run::levels::propagation_levels(&plan.chunks);
@@ -144,8 +160,10 @@ fn bench_distributed(
             .map(|(a, b)| b - a)
             .collect();
         let finish = finish_per_1000 * n as f64 / 1000.0;
+        let band_work = bands_per_1000 * n as f64 / 1000.0;
+        let bands = geoff3d_slrf::run::fusion::default_bands(plan.chunks.len());
         print!(
-            "| {n} | {} | {} | {} | {finish:.0} |",
+            "| {n} | {} | {} | {} | {bands} | {band_work:.0} | {finish:.0} |",
             plan.chunks.len(),
             widths.len(),
             widths.iter().max().unwrap_or(&0)
@@ -155,7 +173,8 @@ fn bench_distributed(
                 .iter()
                 .map(|&w| w.div_ceil(g) as f64 * chunk_seconds)
                 .sum();
-            print!(" {:.0} |", inference + finish);
+            let fusion = band_work * bands.div_ceil(g) as f64 / bands as f64;
+            print!(" {:.0} |", inference + fusion + finish);
         }
         println!();
     }

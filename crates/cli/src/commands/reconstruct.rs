@@ -343,6 +343,11 @@ pub fn reconstruct_scene(
 
 /// `reconstruct` with the stage progress bars.
 pub fn reconstruct_with_progress(req: &RunRequest) -> Result<RunReport, geoff3d_slrf::SlrfError> {
+    with_run_progress(|p| reconstruct(req, p))
+}
+
+/// Runs `work` with the stage and chunk progress of a reconstruction shown.
+pub fn with_run_progress<T>(work: impl FnOnce(&(dyn Fn(&Progress) + Sync)) -> T) -> T {
     let stages = progress::Stages::default();
     let on_progress = |p: &Progress| match p {
         Progress::Stage(s) => {
@@ -361,9 +366,9 @@ pub fn reconstruct_with_progress(req: &RunRequest) -> Result<RunReport, geoff3d_
             Some(&format!("{views_done}/{views_total} chunk views")),
         ),
     };
-    let report = reconstruct(req, &on_progress);
+    let result = work(&on_progress);
     stages.finish();
-    report
+    result
 }
 
 /// Decode every used image once and exclude those that cannot be decoded or hold no picture

@@ -6,12 +6,14 @@
 //! --propagation-order level` with the same flags. Every step is atomic and can be retried.
 
 use crate::commands::reconstruct::{
-    prepare_run, reconstruct_with_progress, summary, PropagationOrderArg, ReconstructArgs,
+    prepare_run, reconstruct_with_progress, summary, with_run_progress, PropagationOrderArg,
+    ReconstructArgs,
 };
 use anyhow::{bail, Context, Result};
 use clap::{Args, Parser, Subcommand};
 use geoff3d_slrf::run::levels::PropagationOrder;
 use geoff3d_slrf::run::stage::{self, ChunkTask};
+use geoff3d_slrf::run::stage_fuse::{self, BandTask};
 use geoff3d_slrf::run::OutputMode;
 use std::path::{Path, PathBuf};
 
@@ -23,7 +25,14 @@ pub enum RunCommand {
     /// Predict chunks of a prepared run (their dependencies must be done); a chunk already done
     /// is kept.
     Chunk(ChunkArgs),
-    /// Alignment, fusion and exports of a prepared run whose chunks are all done.
+    /// Align a prepared run whose chunks are all done and cut its fusion into bands of tile
+    /// rows (RUN/fused/fusion.json), for `run fuse` tasks.
+    Align(AlignArgs),
+    /// Fuse bands of an aligned run (ids 0 … bands − 1, see RUN/fused/fusion.json); a band
+    /// already fused is kept.
+    Fuse(FuseArgs),
+    /// Alignment, fusion and exports of a prepared run whose chunks are all done (the bands
+    /// `run fuse` made are used when all are there).
     Finish(FinishArgs),
 }
 
@@ -34,6 +43,25 @@ pub struct ChunkArgs {
     /// Chunk ids (see RUN/dag.json).
     #[arg(required = true)]
     pub ids: Vec<usize>,
+}
+
+#[derive(Args, Debug)]
+pub struct AlignArgs {
+    /// Run directory made by `geoff3d run prepare`.
+    pub run_dir: PathBuf,
+    /// Fusion bands to cut (about one per fusion task you can run at once) [default: one per
+    /// 8 chunks].
+    #[arg(long)]
+    pub bands: Option<usize>,
+}
+
+#[derive(Args, Debug)]
+pub struct FuseArgs {
+    /// Run directory aligned by `geoff3d run align`.
+    pub run_dir: PathBuf,
+    /// Band ids (see RUN/fused/fusion.json).
+    #[arg(required = true)]
+    pub bands: Vec<usize>,
 }
 
 #[derive(Args, Debug)]
@@ -58,6 +86,8 @@ pub fn run(cmd: RunCommand) -> Result<()> {
     match cmd {
         RunCommand::Prepare(args) => prepare(*args),
         RunCommand::Chunk(a) => chunk(&a.run_dir, &a.ids),
+        RunCommand::Align(a) => align(&a.run_dir, a.bands),
+        RunCommand::Fuse(a) => fuse(&a.run_dir, &a.bands),
         RunCommand::Finish(a) => finish(&a.run_dir),
     }
 }
@@ -180,10 +210,9 @@ fn chunk(run_dir: &Path, ids: &[usize]) -> Result<()> {
     Ok(())
 }
 
-fn finish(run_dir: &Path) -> Result<()> {
-    let staged = load(run_dir)?;
-    let req = staged.request(run_dir);
-    let missing = stage::missing_chunks(&req);
+/// Refuses a run with chunks not done yet, naming them.
+fn all_chunks_done(req: &geoff3d_slrf::run::RunRequest, run_dir: &Path) -> Result<()> {
+    let missing = stage::missing_chunks(req);
     if !missing.is_empty() {
         let list: Vec<String> = missing.iter().take(20).map(|k| k.to_string()).collect();
         bail!(
@@ -195,6 +224,44 @@ fn finish(run_dir: &Path) -> Result<()> {
             run_dir.display()
         );
     }
+    Ok(())
+}
+
+fn align(run_dir: &Path, bands: Option<usize>) -> Result<()> {
+    let staged = load(run_dir)?;
+    let req = staged.request(run_dir);
+    all_chunks_done(&req, run_dir)?;
+    let plan = with_run_progress(|p| stage_fuse::align(&req, bands, p))?;
+    println!(
+        "aligned {}: fusion in {} bands (RUN/fused/{}); next: geoff3d run fuse {} BAND… \
+         (any order), then geoff3d run finish {}",
+        run_dir.display(),
+        plan.bands.len(),
+        stage_fuse::BANDS_FILE,
+        run_dir.display(),
+        run_dir.display()
+    );
+    Ok(())
+}
+
+fn fuse(run_dir: &Path, bands: &[usize]) -> Result<()> {
+    let staged = load(run_dir)?;
+    let req = staged.request(run_dir);
+    for &b in bands {
+        match stage_fuse::fuse(&req, b)? {
+            BandTask::Fused { points, chunks } => {
+                println!("band {b}: {points} points fused from {chunks} chunks")
+            }
+            BandTask::Kept => println!("band {b}: already fused, kept"),
+        }
+    }
+    Ok(())
+}
+
+fn finish(run_dir: &Path) -> Result<()> {
+    let staged = load(run_dir)?;
+    let req = staged.request(run_dir);
+    all_chunks_done(&req, run_dir)?;
     let report = reconstruct_with_progress(&req)?;
     print!("{}", summary(&report, run_dir));
     Ok(())

@@ -47,6 +47,10 @@ pub struct ChunkRecord {
     pub median_gsd: Option<f64>,
     pub depth_priors: usize,
     pub intrinsics_prior: bool,
+    /// Per core view, the box (min, max corners, in the artifact's frame) of the points fusion
+    /// takes from it, so that a fusion band reads only the chunks and views that reach it.
+    #[serde(default)]
+    pub core_view_bounds: Option<Vec<Option<super::fusion::Bounds>>>,
     /// Seconds of the predictor call in this process (not stored in the artifact, so that an
     /// artifact written twice is byte-identical; 0 for a chunk read back).
     #[serde(skip)]
@@ -264,11 +268,21 @@ impl InferContext<'_> {
             self.settings.seed,
             chunk.id,
         );
+        let core: Vec<&ArtifactView> = pred
+            .iter()
+            .zip(&input.views)
+            .filter(|(_, v)| v.is_core)
+            .map(|(p, _)| p)
+            .collect();
         let record = ChunkRecord {
             leaf,
             median_gsd: median_gsd(&pred),
             depth_priors: n_depth,
             intrinsics_prior: with_k,
+            core_view_bounds: Some(super::fusion::core_view_bounds(
+                &core,
+                self.settings.confidence_drop,
+            )),
             predict_seconds: 0.0,
             attempts,
         };

@@ -5,6 +5,7 @@
 
 pub mod decode_check;
 pub mod depth_cache;
+pub mod fusion;
 pub mod infer;
 pub mod levels;
 pub mod memory;
@@ -13,6 +14,7 @@ pub mod outputs;
 pub mod pipeline;
 pub mod report;
 pub mod stage;
+pub mod stage_fuse;
 pub mod store;
 
 use crate::align::correspondences::CorrespondenceSettings;
@@ -20,17 +22,14 @@ use crate::align::estimate::{Estimate, Estimator};
 use crate::align::hierarchy::{chain_merge_steps, tree_merge_steps};
 use crate::align::{global_align, post_align, ChunkViewRef, EdgeRecord, PostAlignSettings};
 use crate::error::SlrfError;
-use crate::fuse::{FusionSettings, VoxelGrid};
+use crate::fuse::FusionSettings;
 use crate::plan::{Pipeline, Plan};
-use geoff3d_core::depth_map::{confidence_mask, unproject_depth, CONFIDENCE_DROP};
+use geoff3d_core::depth_map::CONFIDENCE_DROP;
 use geoff3d_core::predictor::Predictor;
 use geoff3d_core::Sim3;
-use geoff3d_io::ply::PointCloud;
-use geoff3d_io::rgb::read_rgb_at;
 use geoff3d_io::run_alignment::{write_run_alignment, ChunkAlignment, RunAlignment};
 use geoff3d_io::Scene;
 use infer::{run_chunks, ChunkOutcome, ChunkStatus, InferContext};
-use rayon::prelude::*;
 use report::{RunReport, Timings};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
@@ -184,7 +183,7 @@ pub fn fingerprint(plan: &Plan, predictor: &str, s: &RunSettings) -> String {
 }
 
 /// Files of a run in an output directory (removed by `--force`).
-const RUN_FILES: [&str; 7] = [
+const RUN_FILES: [&str; 8] = [
     "points.ply",
     "points.laz",
     "cameras.json",
@@ -192,6 +191,7 @@ const RUN_FILES: [&str; 7] = [
     "report.json",
     "sparse",
     "chunks",
+    stage_fuse::FUSED_DIR,
 ];
 
 /// Whether `out` holds (part of) a run: an output file, or a chunk artifact. A `chunks/` with
@@ -304,12 +304,12 @@ pub struct RunRequest<'a> {
 }
 
 /// Transforms of every chunk after alignment.
-struct Aligned {
-    leaf: Vec<Sim3>,
-    pre_global: Vec<Sim3>,
-    final_: Vec<Sim3>,
-    edges: Vec<EdgeRecord>,
-    global: Estimate,
+pub(crate) struct Aligned {
+    pub leaf: Vec<Sim3>,
+    pub pre_global: Vec<Sim3>,
+    pub final_: Vec<Sim3>,
+    pub edges: Vec<EdgeRecord>,
+    pub global: Estimate,
 }
 
 fn align_chunks(
@@ -395,143 +395,22 @@ fn align_chunks(
     })
 }
 
-/// Voxel edge: the setting, or 2× the median GSD of the chunks.
-fn voxel_size(s: &FusionSettings, outcomes: &[ChunkOutcome], notes: &mut Vec<String>) -> f64 {
-    if let Some(v) = s.voxel {
-        return v;
-    }
-    let gsd: Vec<f64> = outcomes
-        .iter()
-        .filter_map(|o| o.record.as_ref()?.median_gsd)
-        .collect();
-    match geoff3d_core::stats::median(&gsd) {
-        Some(g) if g > 0.0 => {
-            notes.push(format!(
-                "voxel auto: 2 × median GSD {:.4} m = {:.4} m",
-                g,
-                2.0 * g
-            ));
-            2.0 * g
-        }
-        _ => {
-            notes.push("voxel auto: no GSD known, used 0.05 m".into());
-            0.05
-        }
-    }
+/// A run up to its alignment: every chunk predicted (or read back), the transforms that put
+/// them in the scene frame, and what was recorded on the way.
+pub(crate) struct AlignedRun {
+    pub fingerprint: String,
+    pub inferred: infer::InferSummary,
+    pub aligned: Aligned,
+    pub store: ChunkStore,
+    pub timings: Timings,
+    pub notes: Vec<String>,
 }
 
-/// A point offered to the voxel grid: position, colour, confidence.
-type FusedPoint = ([f64; 3], [u8; 3], f32);
-
-/// The confident core-view points of chunk `k` in the scene frame (transform `t`), per core
-/// view, with a flag for views whose image could not be read (their points are grey).
-fn chunk_points(
-    req: &RunRequest,
-    store: &ChunkStore,
-    k: usize,
-    t: &Sim3,
-) -> Result<Vec<(Vec<FusedPoint>, bool)>, SlrfError> {
-    let s = req.settings;
-    let c = &req.plan.chunks[k];
-    let views = store.views(k).map_err(SlrfError::Run)?;
-    let core: Vec<(usize, usize)> = c
-        .all_views()
-        .into_iter()
-        .enumerate()
-        .filter(|(_, i)| c.core_views.contains(i))
-        .collect();
-    Ok(core
-        .par_iter()
-        .map(|&(pos, i)| {
-            let v = &views[pos];
-            let keep = confidence_mask(&v.depth, &v.confidence, s.confidence_drop);
-            let rgb = req.scene.views[i]
-                .image_path
-                .as_ref()
-                .and_then(|p| read_rgb_at(p, v.depth.width, v.depth.height).ok());
-            let pts = unproject_depth(&v.c2w, &v.pixel_rays(), &v.depth, Some(&keep), 1)
-                .into_iter()
-                .map(|(pix, p)| {
-                    let q = t.apply(&p);
-                    let colour = rgb.as_ref().map_or([160, 160, 160], |im| {
-                        let o = 3 * pix;
-                        [im.data[o], im.data[o + 1], im.data[o + 2]]
-                    });
-                    ([q.x, q.y, q.z], colour, v.confidence.data[pix])
-                })
-                .collect();
-            (pts, rgb.is_none())
-        })
-        .collect())
-}
-
-/// Stream the confident core-view points of every chunk into the voxel grid.
-fn fuse_chunks(
-    req: &RunRequest,
-    outcomes: &[ChunkOutcome],
-    store: &ChunkStore,
-    transforms: &[Sim3],
-    notes: &mut Vec<String>,
-) -> Result<(PointCloud, u64, f64), SlrfError> {
-    let s = req.settings;
-    let voxel = voxel_size(&s.fusion, outcomes, notes);
-    let mut grid = VoxelGrid::new(voxel, s.fusion.keep);
-    let mut missing_images = 0usize;
-    // Two stages overlap: a producer thread reads each chunk's artifact and images and
-    // unprojects its points (parallel), while this thread adds the previous chunk's points to
-    // the grid (sequential, in chunk order, so the output does not depend on timing). At most
-    // two chunks of points are in memory.
-    std::thread::scope(|scope| -> Result<(), SlrfError> {
-        let (tx, rx) = std::sync::mpsc::sync_channel(1);
-        scope.spawn(move || {
-            for k in 0..req.plan.chunks.len() {
-                if outcomes[k].status == ChunkStatus::Failed {
-                    continue;
-                }
-                let points = chunk_points(req, store, k, &transforms[k]);
-                let failed = points.is_err();
-                if tx.send(points).is_err() || failed {
-                    break;
-                }
-            }
-        });
-        for points in rx {
-            for (pts, no_image) in points? {
-                missing_images += no_image as usize;
-                for (p, c, conf) in pts {
-                    grid.add(p, c, conf);
-                }
-            }
-        }
-        Ok(())
-    })?;
-    if missing_images > 0 {
-        notes.push(format!(
-            "{missing_images} core views had no readable image: their points are grey"
-        ));
-    }
-    let n_in = grid.n_input();
-    let mut cloud = grid.into_cloud();
-    if let Some(max) = s.fusion.max_points {
-        if cloud.len() > max {
-            let mut rng = geoff3d_core::rng::rng_for(s.seed, geoff3d_core::rng::Stage::Fusion, 0);
-            let keep = geoff3d_core::rng::choose_sorted(&mut rng, cloud.len(), max);
-            notes.push(format!(
-                "--max-points: kept {max} of {} fused points",
-                cloud.len()
-            ));
-            cloud = outputs::subset(&cloud, &keep);
-        }
-    }
-    Ok((cloud, n_in, voxel))
-}
-
-/// Run SLRF end to end and write every output into `req.out`.
-pub fn reconstruct(
+/// Inference and alignment; writes `chunks/alignment.json`.
+pub(crate) fn run_until_aligned(
     req: &RunRequest,
     progress: &(dyn Fn(&Progress) + Sync),
-) -> Result<RunReport, SlrfError> {
-    let t_all = Instant::now();
+) -> Result<AlignedRun, SlrfError> {
     let caps = req.predictor.capabilities();
     if caps.max_views < req.plan.max_views {
         return Err(SlrfError::Setting(format!(
@@ -580,7 +459,7 @@ pub fn reconstruct(
         .filter_map(|o| Some(o.record.as_ref()?.predict_seconds))
         .sum();
     timings.chunk_io = inferred.outcomes.iter().map(|o| o.io_seconds).sum();
-    let mut notes = inferred.notes.clone();
+    let notes = inferred.notes.clone();
     if inferred
         .outcomes
         .iter()
@@ -638,10 +517,51 @@ pub fn reconstruct(
         },
     )?;
 
+    Ok(AlignedRun {
+        fingerprint: fp,
+        inferred,
+        aligned,
+        store,
+        timings,
+        notes,
+    })
+}
+
+/// Run SLRF end to end and write every output into `req.out`.
+pub fn reconstruct(
+    req: &RunRequest,
+    progress: &(dyn Fn(&Progress) + Sync),
+) -> Result<RunReport, SlrfError> {
+    let t_all = Instant::now();
+    let AlignedRun {
+        fingerprint: fp,
+        inferred,
+        aligned,
+        store,
+        mut timings,
+        mut notes,
+    } = run_until_aligned(req, progress)?;
+
     progress(&Progress::Stage("fusion"));
     let t0 = Instant::now();
-    let (cloud, n_fused_in, voxel) =
-        fuse_chunks(req, &inferred.outcomes, &store, &aligned.final_, &mut notes)?;
+    let voxel = fusion::voxel_size(&req.settings.fusion, &inferred.outcomes, &mut notes);
+    let fused = match stage_fuse::fused_bands(req, &fp, &inferred.outcomes, &aligned.final_, voxel)?
+    {
+        Some(bands) => {
+            notes.extend(bands.notes);
+            bands.fused
+        }
+        None => fusion::fuse_run(
+            req,
+            &inferred.outcomes,
+            &store,
+            &aligned.final_,
+            voxel,
+            &mut notes,
+        )?,
+    };
+    let n_fused_in = fused.n_input;
+    let cloud = fusion::cap_points(req, fused.cloud, &mut notes);
     timings.fusion = t0.elapsed().as_secs_f64();
 
     progress(&Progress::Stage("export"));

@@ -88,7 +88,7 @@ pub fn dag(req: &RunRequest) -> Dag {
     }
 }
 
-fn check_level(req: &RunRequest) -> Result<(), SlrfError> {
+pub(crate) fn check_level(req: &RunRequest) -> Result<(), SlrfError> {
     if req.settings.propagation_order != PropagationOrder::Level {
         return Err(SlrfError::Setting(
             "a staged run needs --propagation-order level (chunks run in any order within a level)"

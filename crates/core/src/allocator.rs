@@ -1,4 +1,5 @@
-//! Keeping freed memory for the next tensor (glibc's allocator).
+//! The process's allocator (glibc's): keeping freed memory for the next tensor, and handing
+//! it back after a stage that frees a lot of it.
 //!
 //! Every candle op allocates its output afresh. By default glibc hands large freed blocks back
 //! to the kernel (blocks above a moving mmap threshold, and the heap's free top above the trim
@@ -17,5 +18,18 @@ pub fn keep_freed_memory() {
     unsafe {
         libc::mallopt(libc::M_MMAP_THRESHOLD, 32 << 20);
         libc::mallopt(libc::M_TRIM_THRESHOLD, i32::MAX);
+    }
+}
+
+/// Hand memory the allocator keeps but no longer uses back to the kernel. Call after a stage
+/// that frees much memory in blocks under the mmap threshold, which the allocator (tuned by
+/// [`keep_freed_memory`]) would otherwise keep resident through every later stage: the tiled
+/// fusion grid frees its cells and indices in thousands of such blocks. A no-op outside Linux
+/// with glibc.
+pub fn release_freed_memory() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    // SAFETY: malloc_trim only returns free pages of the allocator's own heaps to the kernel.
+    unsafe {
+        libc::malloc_trim(0);
     }
 }

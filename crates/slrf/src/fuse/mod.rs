@@ -7,6 +7,8 @@ use serde::{Deserialize, Serialize};
 use std::collections::HashMap;
 use std::hash::{BuildHasherDefault, Hasher};
 
+pub mod tiles;
+
 /// What a voxel keeps of the points that fall into it.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
@@ -39,7 +41,7 @@ impl Default for FusionSettings {
 
 /// A cheap, deterministic hasher for voxel keys (the keys are already well spread).
 #[derive(Default)]
-struct KeyHasher(u64);
+pub(crate) struct KeyHasher(u64);
 
 impl Hasher for KeyHasher {
     fn finish(&self) -> u64 {
@@ -82,17 +84,28 @@ pub struct VoxelGrid {
     n_in: u64,
 }
 
-/// Pack a voxel coordinate (each axis within ±2²⁰ voxels, ±52 km at 5 cm) into a key.
-fn key(p: &[f64; 3], voxel: f64) -> Option<u64> {
-    let mut k = 0u64;
-    for &c in p {
+/// Voxels on each side of the origin the grid holds, per axis (±52 km at 5 cm).
+pub const VOXEL_RANGE: i64 = 1 << 20;
+
+/// The integer voxel coordinate of a point, when it is within the grid's range.
+pub fn voxel_index(p: &[f64; 3], voxel: f64) -> Option<[i64; 3]> {
+    let mut out = [0i64; 3];
+    for (o, &c) in out.iter_mut().zip(p) {
         let i = (c / voxel).floor();
-        if !(i.abs() < (1u64 << 20) as f64) {
+        if !(i.abs() < VOXEL_RANGE as f64) {
             return None;
         }
-        k = (k << 21) | ((i as i64 + (1 << 20)) as u64 & ((1 << 21) - 1));
+        *o = i as i64;
     }
-    Some(k)
+    Some(out)
+}
+
+/// Pack a voxel coordinate into a key (21 bits per axis).
+fn key(p: &[f64; 3], voxel: f64) -> Option<u64> {
+    let i = voxel_index(p, voxel)?;
+    Some(i.iter().fold(0u64, |k, &c| {
+        (k << 21) | ((c + VOXEL_RANGE) as u64 & ((1 << 21) - 1))
+    }))
 }
 
 impl VoxelGrid {
@@ -175,23 +188,40 @@ impl VoxelGrid {
 
     /// The fused cloud, one point per occupied voxel in first-touched order.
     pub fn into_cloud(self) -> PointCloud {
+        let mut cloud = empty_fused_cloud(self.len());
+        self.append_to(&mut cloud);
+        cloud
+    }
+
+    /// Frees the voxel index (the grid takes no more points, its cells stay).
+    pub fn seal(&mut self) {
+        self.index = KeyMap::default();
+    }
+
+    /// Appends the fused points, in first-touched order, to a cloud with colours and
+    /// confidence (the grid's memory goes before the cloud grows further).
+    pub fn append_to(self, cloud: &mut PointCloud) {
         let VoxelGrid { index, cells, .. } = self;
         drop(index);
-        let n = cells.len();
-        let mut points = Vec::with_capacity(n);
-        let mut colors = Vec::with_capacity(n);
-        let mut confidence = Vec::with_capacity(n);
+        let (Some(colors), Some(confidence)) = (cloud.colors.as_mut(), cloud.confidence.as_mut())
+        else {
+            unreachable!("fused clouds carry colours and confidence");
+        };
         for c in cells {
-            points.push(c.p.map(|x| x as f64));
+            cloud.points.push(c.p.map(|x| x as f64));
             colors.push(c.rgb.map(|x| x.round().clamp(0.0, 255.0) as u8));
             confidence.push(c.conf);
         }
-        PointCloud {
-            points,
-            colors: Some(colors),
-            confidence: Some(confidence),
-            normals: None,
-        }
+    }
+}
+
+/// An empty cloud with colours and confidence, with room for `n` points.
+pub fn empty_fused_cloud(n: usize) -> PointCloud {
+    PointCloud {
+        points: Vec::with_capacity(n),
+        colors: Some(Vec::with_capacity(n)),
+        confidence: Some(Vec::with_capacity(n)),
+        normals: None,
     }
 }
 
