@@ -28,9 +28,7 @@ def peak_rss_gib():
 def uniform(n):
     """The port benchmark's deterministic values in [0, 1] (same formula, float64 here)."""
     i = np.arange(n, dtype=np.float64)
-    return (((i * 0.618034) % 1.0 + np.abs(np.sin(i * 0.00037))) * 0.5).astype(
-        np.float32
-    )
+    return (((i * 0.618034) % 1.0 + np.abs(np.sin(i * 0.00037))) * 0.5).astype(np.float32)
 
 
 def parse_case(case):
@@ -50,11 +48,7 @@ def prior_kwargs(n, h, w):
     """The priors of the port benchmark: f = 0.9 W, 5 degree steps about y, 0.5-unit steps
     along x, depths in [2, 3], every mask on."""
     f = 0.9 * w
-    k = (
-        torch.tensor([[f, 0, w / 2], [0, f, h / 2], [0, 0, 1.0]])
-        .expand(1, n, 3, 3)
-        .contiguous()
-    )
+    k = torch.tensor([[f, 0, w / 2], [0, f, h / 2], [0, 0, 1.0]]).expand(1, n, 3, 3).contiguous()
     poses = torch.eye(4).repeat(1, n, 1, 1)
     for i in range(n):
         a = np.deg2rad(5.0 * i)
@@ -63,9 +57,7 @@ def prior_kwargs(n, h, w):
         )
         poses[0, i, 0, 3] = 0.5 * i
     idx = np.arange(n * h * w, dtype=np.float64)
-    depths = torch.from_numpy((2.0 + (idx * 0.37719) % 1.0).astype(np.float32)).reshape(
-        1, n, h, w
-    )
+    depths = torch.from_numpy((2.0 + (idx * 0.37719) % 1.0).astype(np.float32)).reshape(1, n, h, w)
     on = torch.ones(1, n, dtype=torch.bool)
     return dict(
         depths=depths,

@@ -89,9 +89,7 @@ def main():
     g3 = os.path.join(args.workdir, "gt_300k.ply")
     write_ply(p3, pred3)
     write_ply(g3, gt3)
-    binary = os.path.join(
-        os.environ.get("CARGO_TARGET_DIR", "target"), "release", "geoff3d"
-    )
+    binary = os.path.join(os.environ.get("CARGO_TARGET_DIR", "target"), "release", "geoff3d")
     times = []
     for _ in range(3):
         t0 = time.perf_counter()

@@ -66,9 +66,7 @@ for lat0, lon0, h0 in origins:
     for lat, lon, h in positions[:24]:
         e, n, u = pymap3d.geodetic2enu(lat, lon, h, lat0, lon0, h0)
         if abs(e) < 50_000 and abs(n) < 50_000:
-            enu.append(
-                {"origin": [lat0, lon0, h0], "point": [lat, lon, h], "enu": [e, n, u]}
-            )
+            enu.append({"origin": [lat0, lon0, h0], "point": [lat, lon, h], "enu": [e, n, u]})
 
 out = {
     "generator": f"pyproj {pyproj.__version__} (PROJ {pyproj.proj_version_str}), pymap3d {pymap3d.__version__}",

@@ -29,9 +29,7 @@ import torch
 from safetensors.torch import load_file
 
 ROOT = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..")
-SRC = os.path.join(
-    ROOT, "..", "shared", "fixtures", "model", "pi3_tiny", "weights.safetensors"
-)
+SRC = os.path.join(ROOT, "..", "shared", "fixtures", "model", "pi3_tiny", "weights.safetensors")
 OUT = os.path.join(ROOT, "crates", "model", "tests", "fixtures")
 LIMIT = 2_000_000  # bytes per checkpoint file kept in the repository
 
