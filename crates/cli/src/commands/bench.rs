@@ -10,8 +10,9 @@ use std::time::Instant;
 pub enum BenchCommand {
     /// The paper's SLRF ablation on simulated block and corridor scenes (markdown table).
     Ablation(crate::commands::bench_slrf::AblationArgs),
-    /// The whole pipeline on a large simulated survey: time per stage and peak RSS.
-    Scale(crate::commands::bench_slrf::ScaleArgs),
+    /// The whole pipeline on large simulated surveys: time per stage and peak RSS, for one or
+    /// several sizes (with the growth per view).
+    Scale(crate::commands::bench_scale::ScaleArgs),
     /// The DSM and orthophoto against a simulated scene's exact surface at two GSDs.
     Maps(crate::commands::bench_maps::MapsBenchArgs),
     /// Every file parser under a seeded mutation fuzzer for a fixed budget (zero panics).
@@ -59,7 +60,7 @@ pub enum BenchCommand {
 pub fn run(cmd: BenchCommand) -> Result<()> {
     match cmd {
         BenchCommand::Ablation(a) => crate::commands::bench_slrf::ablation(a),
-        BenchCommand::Scale(a) => crate::commands::bench_slrf::scale(a),
+        BenchCommand::Scale(a) => crate::commands::bench_scale::scale(a),
         BenchCommand::Fuzz(a) => crate::commands::bench_fuzz::fuzz(a),
         BenchCommand::Maps(a) => crate::commands::bench_maps::run(a),
         BenchCommand::Plan {

@@ -1,5 +1,5 @@
-//! SLRF benchmarks on simulated scenes: the paper's ablation (`geoff3d bench ablation`) and
-//! the whole pipeline at scale (`geoff3d bench scale`). They print markdown tables; every
+//! SLRF benchmarks on simulated scenes: the paper's ablation (`geoff3d bench ablation`), and
+//! the helpers the scale benchmark (`bench_scale`) shares. They print markdown tables; every
 //! number is measured in the run that prints it.
 
 use crate::commands::eval::run_input;
@@ -135,7 +135,14 @@ fn run_options(seed: u64, v: &Variant) -> RunOptions {
     }
 }
 
-fn synth_scene(preset: Preset, seed: u64, views: usize, w: u32, h: u32, dir: &Path) -> Result<()> {
+pub(crate) fn synth_scene(
+    preset: Preset,
+    seed: u64,
+    views: usize,
+    w: u32,
+    h: u32,
+    dir: &Path,
+) -> Result<()> {
     let mut o = SynthOptions::new(preset, seed);
     o.views = Some(views);
     o.width = w;
@@ -145,7 +152,7 @@ fn synth_scene(preset: Preset, seed: u64, views: usize, w: u32, h: u32, dir: &Pa
 }
 
 /// The given working directory, or a temporary one (kept alive by the returned guard).
-fn work_dir(arg: &Option<PathBuf>) -> Result<(PathBuf, Option<tempfile::TempDir>)> {
+pub(crate) fn work_dir(arg: &Option<PathBuf>) -> Result<(PathBuf, Option<tempfile::TempDir>)> {
     match arg {
         Some(w) => Ok((w.clone(), None)),
         None => {
@@ -271,130 +278,9 @@ pub fn ablation(args: AblationArgs) -> Result<()> {
     Ok(())
 }
 
-#[derive(Args, Debug)]
-pub struct ScaleArgs {
-    /// Views of the simulated block survey.
-    #[arg(long, default_value_t = 2000)]
-    pub views: usize,
-    #[arg(long, default_value_t = 518)]
-    pub width: u32,
-    #[arg(long, default_value_t = 392)]
-    pub height: u32,
-    /// Voxel of the fusion (m or `auto`).
-    #[arg(long, default_value = "auto")]
-    pub voxel: String,
-    /// Working directory (scene and run; several GB at the defaults) [default: temporary].
-    #[arg(long)]
-    pub work: Option<PathBuf>,
-    /// The predictor, as for `reconstruct` (e.g. `simulated:PROFILE.toml` with a
-    /// `[timing] seconds_per_chunk` to stand in for a network's time).
-    #[arg(long, default_value = "simulated")]
-    pub predictor: String,
-}
-
-/// Generate the scene here, then reconstruct it in a child process so that its peak RSS is
-/// the pipeline's alone; print the per-stage times from its report.
-pub fn scale(args: ScaleArgs) -> Result<()> {
-    let (work, _tmp) = work_dir(&args.work)?;
-    let scene = work.join("scene");
-    if !scene.join("scene.json").is_file() {
-        let t = Instant::now();
-        synth_scene(
-            Preset::Block,
-            0,
-            args.views,
-            args.width,
-            args.height,
-            &scene,
-        )?;
-        eprintln!(
-            "scene generated in {:.0} s (not part of the pipeline)",
-            t.elapsed().as_secs_f64()
-        );
-    }
-    let out = work.join("run");
-    let exe = std::env::current_exe()?;
-    let t = Instant::now();
-    let status = std::process::Command::new(exe)
-        .arg("reconstruct")
-        .arg(&scene)
-        .arg("--out")
-        .arg(&out)
-        .args(["--force", "--perturb", "paper", "--voxel", &args.voxel])
-        .args(["--predictor", &args.predictor])
-        .status()?;
-    let wall = t.elapsed().as_secs_f64();
-    if !status.success() {
-        bail!("reconstruct failed ({status})");
-    }
-    let r: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(out.join("report.json"))?)?;
-    let t = &r["timings_s"];
-    let f = |k: &str| t[k].as_f64().unwrap_or(f64::NAN);
-    let before: Vec<(String, f64)> =
-        serde_json::from_value(t["before"].clone()).unwrap_or_default();
-    let predictor = f("predictor");
-    println!(
-        "Whole pipeline on a SIMULATED block survey: {} views at {}×{}, predictor {}, voxel {}",
-        args.views, args.width, args.height, args.predictor, args.voxel
-    );
-    println!(
-        "CPU: {} ({} threads)",
-        cpu_model(),
-        std::thread::available_parallelism().map_or(0, |n| n.get())
-    );
-    println!();
-    println!("| stage | seconds | share |");
-    println!("|---|---:|---:|");
-    let row = |name: &str, s: f64| println!("| {name} | {s:.1} | {:.1}% |", 100.0 * s / wall);
-    for (name, s) in &before {
-        row(name, *s);
-    }
-    row("inference: chunk loop wall time", f("inference"));
-    row("inference: predictor calls (summed)", predictor);
-    // Artifact writes and image decoding run beside the predictor, so the loop's time beyond
-    // the predictor is what they (and the priors, cache and anchoring) did not hide.
-    row(
-        "inference: loop time beyond the predictor",
-        f("inference") - predictor,
-    );
-    row(
-        "inference: chunk artifact I/O (summed; writes run beside the predictor)",
-        f("chunk_io"),
-    );
-    row("post-alignment + global alignment", f("alignment"));
-    row("fusion", f("fusion"));
-    row("export (PLY, LAZ, cameras, COLMAP)", f("export"));
-    row("COPC (points.copc.laz)", f("copc"));
-    row("maps: DSM", f("dsm"));
-    row("maps: orthophoto (images decoded)", f("orthophoto"));
-    row("process wall time", wall);
-    let non_predictor = wall - predictor;
-    println!();
-    println!(
-        "COPC + DSM + orthophoto: {:.1} s, {:.2}× the export",
-        f("copc") + f("dsm") + f("orthophoto"),
-        (f("copc") + f("dsm") + f("orthophoto")) / f("export")
-    );
-    println!(
-        "everything except the predictor: {non_predictor:.1} s ({:.1}% of the wall time); peak RSS {:.2} GiB; {} chunks, {} fused points",
-        100.0 * non_predictor / wall,
-        r["peak_rss_bytes"].as_f64().unwrap_or(f64::NAN) / (1u64 << 30) as f64,
-        r["counts"]["chunks"],
-        r["counts"]["points"]
-    );
-    if let Some(chunks) = r["chunks"].as_array().filter(|c| !c.is_empty()) {
-        println!(
-            "predictor time per chunk: {:.2} s",
-            predictor / chunks.len() as f64
-        );
-    }
-    Ok(())
-}
-
 /// The CPU's model name (Linux /proc/cpuinfo), for benchmark tables: timings from different
 /// machines are not comparable.
-fn cpu_model() -> String {
+pub(crate) fn cpu_model() -> String {
     std::fs::read_to_string("/proc/cpuinfo")
         .ok()
         .and_then(|t| {

@@ -3,6 +3,7 @@
 pub mod bench;
 pub mod bench_fuzz;
 pub mod bench_maps;
+pub mod bench_scale;
 pub mod bench_slrf;
 pub mod demo;
 pub mod eval;
