@@ -14,6 +14,7 @@ pub mod camera;
 pub mod depth_map;
 pub mod gasim;
 pub mod geodesy;
+pub mod hash;
 pub mod predictor;
 pub mod rng;
 pub mod rotation;

@@ -116,9 +116,7 @@ fn splitmix(mut x: u64) -> u64 {
 impl ParamSource for SyntheticParams {
     fn get(&mut self, name: &str, shape: &[usize]) -> Result<Tensor> {
         let n: usize = shape.iter().product();
-        let seed = name.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| {
-            (h ^ b as u64).wrapping_mul(0x100_0000_01b3)
-        });
+        let seed = geoff3d_core::hash::fnv1a64(name.bytes());
         let leaf = name.rsplit('.').next().unwrap_or(name);
         let (offset, amplitude) = if name == "image_mean" {
             return Tensor::from_vec(vec![0.485f32, 0.456, 0.406], shape, &self.device).ctx(name);

@@ -108,14 +108,11 @@ impl SimulatedPredictor {
 
 /// FNV-1a of the chunk's view names in input order.
 fn names_hash(views: &[ChunkView]) -> u64 {
-    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-    for v in views {
-        for b in v.name.bytes().chain(std::iter::once(0)) {
-            h ^= b as u64;
-            h = h.wrapping_mul(0x0100_0000_01b3);
-        }
-    }
-    h
+    geoff3d_core::hash::fnv1a64(
+        views
+            .iter()
+            .flat_map(|v| v.name.bytes().chain(std::iter::once(0))),
+    )
 }
 
 fn normal3(r: &mut Rng) -> Vec3 {

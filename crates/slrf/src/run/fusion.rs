@@ -374,18 +374,14 @@ pub fn plan_bands(
 
 /// FNV-1a over the chunk ids and the bits of their transforms.
 fn transforms_digest(chunks: &[usize], transforms: &[Sim3]) -> String {
-    let mut h = 0xcbf2_9ce4_8422_2325u64;
-    let mut eat = |x: u64| {
-        for b in x.to_le_bytes() {
-            h = (h ^ b as u64).wrapping_mul(0x0100_0000_01b3);
-        }
-    };
-    for &k in chunks {
+    let words = chunks.iter().flat_map(|&k| {
         let t = &transforms[k];
-        eat(k as u64);
-        eat(t.s.to_bits());
-        t.r.iter().chain(t.t.iter()).for_each(|x| eat(x.to_bits()));
-    }
+        let values = std::iter::once(t.s)
+            .chain(t.r.iter().copied())
+            .chain(t.t.iter().copied());
+        std::iter::once(k as u64).chain(values.map(f64::to_bits))
+    });
+    let h = geoff3d_core::hash::fnv1a64(words.flat_map(u64::to_le_bytes));
     format!("{h:016x}")
 }
 

@@ -174,11 +174,7 @@ pub fn fingerprint(plan: &Plan, predictor: &str, s: &RunSettings) -> String {
     if s.propagation && s.propagation_order == levels::PropagationOrder::Level {
         key["propagation_order"] = "level".into();
     }
-    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-    for b in key.to_string().bytes() {
-        h ^= b as u64;
-        h = h.wrapping_mul(0x0100_0000_01b3);
-    }
+    let h = geoff3d_core::hash::fnv1a64(key.to_string().bytes());
     format!("{h:016x}")
 }
 
