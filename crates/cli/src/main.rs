@@ -43,6 +43,9 @@ enum Command {
     /// Inspect checkpoints and run the networks on named tensors.
     #[command(subcommand)]
     Weights(commands::weights::WeightsCommand),
+    /// The paper's training recipe (SPEC-TRAIN): for now its criterion on named tensors.
+    #[command(subcommand)]
+    Train(commands::train::TrainCommand),
 }
 
 fn main() {
@@ -65,6 +68,7 @@ fn main() {
         Command::Eval(args) => commands::eval::run(args),
         Command::Weights(cmd) => commands::weights::run(cmd),
         Command::Export(cmd) => commands::export::run(cmd),
+        Command::Train(cmd) => commands::train::run(cmd),
     };
     if let Err(err) = result {
         eprintln!("error: {err:#}");

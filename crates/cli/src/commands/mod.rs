@@ -13,6 +13,7 @@ pub mod plan;
 pub mod reconstruct;
 pub mod stages;
 pub mod synth;
+pub mod train;
 pub mod weights;
 
 /// The values a group of flags takes when none is given (its clap defaults), for commands
