@@ -16,8 +16,10 @@ const SCORE_BUDGET: usize = 8 << 20;
 const GPU_SCORE_BUDGET: usize = 1 << 28;
 
 /// softmax(q·kᵀ·scale)·v for q (B, H, Lq, D), k and v (B, H, Lk, D); returns (B, H, Lq, D).
+/// With a gradient to keep, the chunked matmul + softmax path (the fused kernel has no
+/// backward pass).
 pub fn attention(q: &Tensor, k: &Tensor, v: &Tensor, scale: f64) -> Result<Tensor> {
-    if matches!(q.device(), Device::Cpu) {
+    if matches!(q.device(), Device::Cpu) && !crate::autograd::needs_grad(&[q, k, v]) {
         return fused_cpu(q, k, v, scale);
     }
     chunked(q, k, v, scale)
@@ -55,7 +57,12 @@ pub fn chunked(q: &Tensor, k: &Tensor, v: &Tensor, scale: f64) -> Result<Tensor>
     let rows = (budget / (b * h * lk).max(1)).max(1);
     let one = |q: &Tensor| -> Result<Tensor> {
         let scores = (q.contiguous()?.matmul(&kt)? * scale)?;
-        let probs = candle_nn::ops::softmax_last_dim(&scores)?;
+        // The softmax kernel has no backward pass; the composed softmax is the same function.
+        let probs = if scores.track_op() {
+            candle_nn::ops::softmax(&scores, D::Minus1)?
+        } else {
+            candle_nn::ops::softmax_last_dim(&scores)?
+        };
         Ok(probs.matmul(&v)?)
     };
     if lq <= rows {

@@ -23,12 +23,16 @@ impl CustomOp1 for InPlaceF32 {
     }
 }
 
-/// `transform` applied to a copy of `t`'s values in logical order (f32 on the CPU).
+/// `transform` applied to a copy of `t`'s values in logical order (f32 on the CPU). It has
+/// no backward pass, so a tensor that needs a gradient is refused rather than cut off.
 pub fn map_f32(
     t: &Tensor,
     name: &'static str,
     transform: fn(&mut [f32]),
 ) -> candle_core::Result<Tensor> {
+    if t.track_op() {
+        candle_core::bail!("{name}: no backward pass for a tensor that needs a gradient");
+    }
     t.contiguous()?
         .apply_op1_no_bwd(&InPlaceF32 { name, transform })
 }

@@ -84,9 +84,10 @@ fn gelu_in_place(xs: &mut [f32]) {
     xs.par_chunks_mut(TASK).for_each(gelu_slice);
 }
 
-/// GELU (erf form) of `x`: the vectorised kernel for f32 on the CPU, candle's elsewhere.
+/// GELU (erf form) of `x`: the vectorised kernel for f32 on the CPU, candle's elsewhere and
+/// wherever a gradient is needed.
 pub fn gelu_erf(x: &Tensor) -> candle_core::Result<Tensor> {
-    if x.device().is_cpu() && x.dtype() == candle_core::DType::F32 {
+    if x.device().is_cpu() && x.dtype() == candle_core::DType::F32 && !x.track_op() {
         crate::cpu_map::map_f32(x, "gelu-erf", gelu_in_place)
     } else {
         x.gelu_erf()

@@ -3,14 +3,13 @@
 //! projected onto SO(3)).
 
 use crate::config::{CameraHeadConfig, ConvHeadConfig};
-use crate::error::{ModelError, Result};
+use crate::error::Result;
 use crate::layers::{
     conv2d, group_norm, linear, Conv2d, Conv3x3, ConvTranspose2x2, GroupNorm, Linear,
 };
 use crate::params::Params;
 use crate::trace::Trace;
 use candle_core::{Device, Module, Tensor};
-use nalgebra::Matrix3;
 
 /// `proj` Linear(C → out·p²) per patch, then pixel shuffle to (B, H, W, out).
 pub struct LinearPts3d {
@@ -182,7 +181,7 @@ impl ConvHead {
             }
             trace.put(format!("{name}.stage_{i}.out"), || to_views(&x))?;
         }
-        let x = with_uv(&x.upsample_bilinear2d(hh, ww, false)?)?;
+        let x = with_uv(&crate::resample::upsample_bilinear(&x, hh, ww)?)?;
         let mut outs = Vec::with_capacity(self.outputs.len());
         for (c0, c2) in &self.outputs {
             let y = c0.forward_replicate(&x)?.relu()?;
@@ -261,31 +260,4 @@ impl CameraHead {
     }
 }
 
-/// The rotation of 9 raw values: rows L2-normalised, then the closest rotation (SVD with the
-/// determinant fixed to +1), as the reference's `svd(Mᵀ) = U S Vᵀ`, `R = V·diag(1,1,det)·Uᵀ`.
-pub fn rotation_from_raw(raw: &[f32]) -> Result<Matrix3<f64>> {
-    if raw.len() != 9 {
-        return Err(ModelError::Input {
-            name: "camera_head.fc_rot".into(),
-            reason: format!("{} values, expected 9", raw.len()),
-        });
-    }
-    let mut m = Matrix3::from_fn(|r, c| raw[3 * r + c] as f64);
-    for r in 0..3 {
-        let n = m.row(r).norm().max(1e-12);
-        let row = m.row(r) / n;
-        m.set_row(r, &row);
-    }
-    let svd = m.svd(true, true);
-    let (u, vt) = match (svd.u, svd.v_t) {
-        (Some(u), Some(vt)) => (u, vt),
-        _ => {
-            return Err(ModelError::Input {
-                name: "camera_head.fc_rot".into(),
-                reason: "SVD did not converge".into(),
-            })
-        }
-    };
-    let d = (u * vt).determinant().signum();
-    Ok(u * Matrix3::from_diagonal(&nalgebra::Vector3::new(1.0, 1.0, d)) * vt)
-}
+pub use crate::so3_projection::rotation_from_raw;

@@ -32,10 +32,7 @@ pub fn detect_variant(entries: &[TensorEntry]) -> Option<Variant> {
     }
 }
 
-/// Buffers that are stored in the state dict but are not parameters.
-fn is_buffer(name: &str) -> bool {
-    name == "image_mean" || name == "image_std"
-}
+use crate::params::is_buffer;
 
 pub struct InspectReport {
     pub variant: Option<Variant>,

@@ -7,7 +7,9 @@ use crate::params::Params;
 use crate::precision::{Precision, WeightSide};
 use candle_core::{Module, Tensor};
 
-pub use candle_nn::{Conv2d, GroupNorm, LayerNorm};
+pub use candle_nn::{Conv2d, GroupNorm};
+
+use crate::autograd::needs_grad;
 
 /// A linear layer `x·Wᵀ + b` whose product runs in the network's [`Precision`]: on the CPU one
 /// fused product ([`crate::linear_cpu`]) between the format's roundings of its input and
@@ -33,9 +35,12 @@ impl Module for Linear {
     fn forward(&self, x: &Tensor) -> candle_core::Result<Tensor> {
         let precision = self.precision;
         // (Shape-only placeholder weights have zero strides; they take the general path.)
+        let trainable =
+            needs_grad(&[x, &self.weight]) || self.bias.as_ref().is_some_and(|b| b.track_op());
         if x.device().is_cpu()
             && x.dtype() == candle_core::DType::F32
             && self.weight.is_contiguous()
+            && !trainable
         {
             return precision.cpu_product(x, |x| match &self.bias {
                 Some(b) => x.apply_op3_no_bwd(&self.weight, b, &LinearOp::Bias),
@@ -77,6 +82,45 @@ pub fn layer_norm(p: &mut Params, name: &str, dim: usize, eps: f64) -> Result<La
     let w = s.get("weight", &[dim])?;
     let b = s.get("bias", &[dim])?;
     Ok(LayerNorm::new(w, b, eps))
+}
+
+/// LayerNorm over the last axis with weight and bias: candle's kernel for inference, the same
+/// arithmetic as tensor operations when a gradient is needed (the kernel has no backward).
+pub struct LayerNorm {
+    kernel: candle_nn::LayerNorm,
+    weight: Tensor,
+    bias: Tensor,
+    eps: f64,
+}
+
+impl LayerNorm {
+    pub fn new(weight: Tensor, bias: Tensor, eps: f64) -> Self {
+        Self {
+            kernel: candle_nn::LayerNorm::new(weight.clone(), bias.clone(), eps),
+            weight,
+            bias,
+            eps,
+        }
+    }
+}
+
+impl Module for LayerNorm {
+    fn forward(&self, x: &Tensor) -> candle_core::Result<Tensor> {
+        if !needs_grad(&[x, &self.weight, &self.bias]) {
+            return self.kernel.forward(x);
+        }
+        let dtype = x.dtype();
+        let x = x.to_dtype(candle_core::DType::F32)?;
+        let n = x.dim(candle_core::D::Minus1)? as f64;
+        let mean = (x.sum_keepdim(candle_core::D::Minus1)? / n)?;
+        let centred = x.broadcast_sub(&mean)?;
+        let variance = (centred.sqr()?.sum_keepdim(candle_core::D::Minus1)? / n)?;
+        let normed = centred.broadcast_div(&(variance + self.eps)?.sqrt()?)?;
+        normed
+            .to_dtype(dtype)?
+            .broadcast_mul(&self.weight)?
+            .broadcast_add(&self.bias)
+    }
 }
 
 pub fn group_norm(p: &mut Params, name: &str, channels: usize, groups: usize) -> Result<GroupNorm> {
@@ -155,9 +199,11 @@ const COLUMN_BUDGET: usize = 16 << 20;
 /// candle's CPU conv2d gathers its im2col tiles element by element, which made the conv heads
 /// the slowest part of the small networks.
 pub struct Conv3x3 {
-    /// (C_out, C_in·9) stored in `precision`: on the CPU in (ky, kx, c) order for
-    /// [`crate::conv3x3_cpu`], elsewhere in the (c, ky, kx) order of the PyTorch weight.
+    /// (C_out, C_in·9) stored in `precision`: for [`crate::conv3x3_cpu`] (inference on the
+    /// CPU) in (ky, kx, c) order, elsewhere in the (c, ky, kx) order of the PyTorch weight.
     weight: Tensor,
+    /// The weight is in the CPU kernel's (ky, kx, c) order.
+    taps_first: bool,
     precision: Precision,
     /// (C_out, 1)
     bias: Tensor,
@@ -170,13 +216,16 @@ impl Conv3x3 {
         let mut s = p.pp(name);
         let w = s.get("weight", &[cout, cin, 3, 3])?;
         let b = s.get("bias", &[cout])?;
-        let weight = if w.device().is_cpu() {
+        // Trainable weights keep the general layout: the CPU kernel has no backward pass.
+        let taps_first = w.device().is_cpu() && !needs_grad(&[&w]);
+        let weight = if taps_first {
             crate::conv3x3_cpu::weight_taps_first(&w)?
         } else {
             w.reshape((cout, cin * 9))?
         };
         Ok(Self {
             weight: s.precision().store(weight)?,
+            taps_first,
             precision: s.precision(),
             bias: b.reshape((cout, 1))?,
             cin,
@@ -194,7 +243,12 @@ impl Conv3x3 {
             )))?;
         }
         // The weight's order follows its device (see `load`).
-        if self.weight.device().is_cpu() {
+        if self.taps_first {
+            if needs_grad(&[x]) {
+                Err(candle_core::Error::Msg(
+                    "conv3x3: a gradient through the CPU kernel needs trainable weights".into(),
+                ))?;
+            }
             return Ok(self.precision.cpu_product(x, |x| {
                 x.apply_op3_no_bwd(
                     &self.weight,

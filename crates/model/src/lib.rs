@@ -7,6 +7,7 @@
 //! the released models.
 
 pub mod attention;
+pub mod autograd;
 pub mod bf16_round;
 pub mod blocks;
 pub mod compare;
@@ -30,8 +31,10 @@ pub mod precision;
 pub mod predictor;
 pub mod preprocess;
 pub mod priors;
+pub mod resample;
 pub mod rope;
 pub mod runner;
+pub mod so3_projection;
 pub mod synthetic_checkpoint;
 pub mod trace;
 pub mod vit;

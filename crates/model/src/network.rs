@@ -4,7 +4,7 @@
 use crate::blocks::{HeadDecoder, MetricDecoder, RopeBlock};
 use crate::config::{ModelConfig, Variant, WorldMlpConfig};
 use crate::error::{ModelError, Result};
-use crate::heads::{rotation_from_raw, CameraHead, ConvHead, LinearPts3d};
+use crate::heads::{CameraHead, ConvHead, LinearPts3d};
 use crate::layers::{linear, Linear, PatchEmbed};
 use crate::params::Params;
 use crate::pose_inject::PoseInjectBlock;
@@ -618,26 +618,12 @@ impl Network {
         let cam = self.camera_head.forward(&camera_tokens)?;
         trace.put("camera_head.fc_t_raw", || cam.t.reshape((b, n, 3)))?;
         trace.put("camera_head.fc_rot_raw", || cam.rot.reshape((b, n, 9)))?;
-        let tv: Vec<f32> = cam.t.flatten_all()?.to_vec1()?;
-        let rv: Vec<f32> = cam.rot.flatten_all()?.to_vec1()?;
-        let mut poses: Vec<Matrix4<f64>> = Vec::with_capacity(bn);
-        for v in 0..bn {
-            let r = rotation_from_raw(&rv[9 * v..9 * v + 9])?;
-            let mut m = Matrix4::identity();
-            m.fixed_view_mut::<3, 3>(0, 0).copy_from(&r);
-            for k in 0..3 {
-                m[(k, 3)] = tv[3 * v + k] as f64;
-            }
-            poses.push(m);
-        }
-        let poses_tensor = |ps: &[Matrix4<f64>]| -> candle_core::Result<Tensor> {
-            let data: Vec<f32> = ps
-                .iter()
-                .flat_map(|m| (0..16).map(move |k| m[(k / 4, k % 4)] as f32))
-                .collect();
-            Tensor::from_vec(data, (b, n, 4, 4), &self.device)
-        };
-        trace.put("camera_head.pose", || poses_tensor(&poses))?;
+        // In the graph, so that training reaches the camera head.
+        let rotation = crate::so3_projection::rotations(&cam.rot)?; // (B·N, 3, 3)
+        let translation = cam.t.reshape((bn, 3))?;
+        trace.put("camera_head.pose", || {
+            pose_matrices(&rotation, &translation)?.reshape((b, n, 4, 4))
+        })?;
 
         let mut out = Outputs::new();
         // Point maps: xy (ray slope) and z before activation, as (B·N, H, W, ·).
@@ -695,24 +681,16 @@ impl Network {
             );
         }
         // World points: R·local + t per view.
-        let rot: Vec<f32> = poses
-            .iter()
-            .flat_map(|m| (0..9).map(move |k| m[(k % 3, k / 3)] as f32))
-            .collect(); // Rᵀ row-major
-        let rot_t = Tensor::from_vec(rot, (bn, 3, 3), &self.device)?;
-        let trans: Vec<f32> = poses
-            .iter()
-            .flat_map(|m| (0..3).map(move |k| m[(k, 3)] as f32))
-            .collect();
-        let trans = Tensor::from_vec(trans, (bn, 1, 3), &self.device)?;
         let local_flat = local.reshape((bn, hh * ww, 3))?;
-        let world = local_flat.matmul(&rot_t)?.broadcast_add(&trans)?;
+        let world = local_flat
+            .matmul(&rotation.transpose(1, 2)?.contiguous()?)?
+            .broadcast_add(&translation.unsqueeze(1)?)?;
         let per_view_scalar = |vals: &[f64]| -> candle_core::Result<Tensor> {
             let v: Vec<f32> = (0..bn).map(|k| vals[k / n] as f32).collect();
             Tensor::from_vec(v, (bn, 1, 1), &self.device)
         };
-        let (points, local_out, final_poses) = match self.variant {
-            Variant::Pi3 => (world, local_flat, poses.clone()),
+        let (points, local_out, final_translation) = match self.variant {
+            Variant::Pi3 => (world, local_flat, translation),
             Variant::Pi3x => {
                 let md = self
                     .metric_decoder
@@ -749,24 +727,16 @@ impl Network {
                 let raw = mh.forward(&mo)?;
                 trace.put("metric_head.raw", || Ok(raw.clone()))?;
                 let metric = raw.exp()?.reshape(b)?;
-                let mv: Vec<f64> = metric.to_vec1::<f32>()?.iter().map(|&m| m as f64).collect();
-                out.insert("metric".into(), metric);
-                let s = per_view_scalar(&mv)?;
-                let scaled: Vec<Matrix4<f64>> = poses
-                    .iter()
-                    .enumerate()
-                    .map(|(k, p)| {
-                        let mut p = *p;
-                        for r in 0..3 {
-                            p[(r, 3)] *= mv[k / n];
-                        }
-                        p
-                    })
-                    .collect();
+                out.insert("metric".into(), metric.clone());
+                // The scale of each sample, repeated per view: (B·N, 1, 1).
+                let s = metric
+                    .reshape((b, 1, 1, 1))?
+                    .broadcast_as((b, n, 1, 1))?
+                    .reshape((bn, 1, 1))?;
                 (
                     world.broadcast_mul(&s)?,
                     local_flat.broadcast_mul(&s)?,
-                    scaled,
+                    translation.broadcast_mul(&s.reshape((bn, 1))?)?,
                 )
             }
             Variant::Geoff3d => {
@@ -780,17 +750,6 @@ impl Network {
                     })
                     .collect();
                 let c = Tensor::from_vec(centre, (bn, 1, 3), &self.device)?;
-                let moved: Vec<Matrix4<f64>> = poses
-                    .iter()
-                    .enumerate()
-                    .map(|(k, p)| {
-                        let mut p = *p;
-                        for r in 0..3 {
-                            p[(r, 3)] = p[(r, 3)] * world_scale[k / n] + world_centre[k / n][r];
-                        }
-                        p
-                    })
-                    .collect();
                 out.insert("metric".into(), Tensor::ones(b, DType::F32, &self.device)?);
                 let cv: Vec<f32> = world_centre
                     .iter()
@@ -805,6 +764,9 @@ impl Network {
                     "world_translation_scale".into(),
                     Tensor::from_vec(sv, (b, 1, 1), &self.device)?,
                 );
+                let moved = translation
+                    .broadcast_mul(&s.reshape((bn, 1))?)?
+                    .broadcast_add(&c.reshape((bn, 3))?)?;
                 (
                     world.broadcast_mul(&s)?.broadcast_add(&c)?,
                     local_flat.broadcast_mul(&s)?,
@@ -815,7 +777,10 @@ impl Network {
         out.insert("points".into(), points.reshape((b, n, hh, ww, 3))?);
         out.insert("local_points".into(), local_out.reshape((b, n, hh, ww, 3))?);
         out.insert("conf".into(), conf.reshape((b, n, hh, ww, 1))?);
-        out.insert("camera_poses".into(), poses_tensor(&final_poses)?);
+        out.insert(
+            "camera_poses".into(),
+            pose_matrices(&rotation, &final_translation)?.reshape((b, n, 4, 4))?,
+        );
         Ok(out)
     }
 
@@ -873,6 +838,16 @@ impl Network {
         let patches = (x.narrow(2, nreg, hw)? + delta)?;
         Ok(Tensor::cat(&[x.narrow(2, 0, nreg)?, patches], 2)?)
     }
+}
+
+/// Camera-to-world matrices (P, 4, 4) from rotations (P, 3, 3) and translations (P, 3).
+fn pose_matrices(rotation: &Tensor, translation: &Tensor) -> candle_core::Result<Tensor> {
+    let p = rotation.dim(0)?;
+    let top = Tensor::cat(&[rotation, &translation.unsqueeze(2)?], 2)?;
+    let bottom = Tensor::new(&[0f32, 0.0, 0.0, 1.0], rotation.device())?
+        .reshape((1, 1, 4))?
+        .broadcast_as((p, 1, 4))?;
+    Tensor::cat(&[&top, &bottom.contiguous()?], 1)
 }
 
 /// NaN → 0 (the reference's `nan_to_num` before its clamps; ±inf are clamped afterwards).

@@ -6,7 +6,7 @@
 
 use crate::error::{Ctx, ModelError, Result};
 use crate::precision::Precision;
-use candle_core::{DType, Device, Tensor};
+use candle_core::{DType, Device, Tensor, Var};
 use std::collections::{BTreeMap, BTreeSet, HashMap};
 use std::path::{Path, PathBuf};
 
@@ -63,6 +63,121 @@ impl<'a> Params<'a> {
     pub fn get(&mut self, name: &str, shape: &[usize]) -> Result<Tensor> {
         let full = format!("{}{}", self.prefix, name);
         self.src.get(&full, shape)
+    }
+}
+
+/// Buffers that are stored in the state dict but are not parameters (never trained).
+pub fn is_buffer(name: &str) -> bool {
+    name == "image_mean" || name == "image_std"
+}
+
+/// The network's parameters as trainable variables (buffers stay constants), in request
+/// (`state_dict()`) order. Built once from an initial source through [`Initialising`]; as a
+/// [`ParamSource`] it hands out the variables' current values, so a network built from it at
+/// each step computes with the latest weights and back-propagates into the variables.
+#[derive(Default)]
+pub struct TrainableParams {
+    vars: Vec<(String, Var)>,
+    index: HashMap<String, usize>,
+    buffers: HashMap<String, Tensor>,
+}
+
+impl TrainableParams {
+    /// Starts creating the variables from `init` (a checkpoint, synthetic values, …): build the
+    /// network once on the returned source, then call [`Initialising::finish`].
+    pub fn initialise(init: &mut dyn ParamSource) -> Initialising<'_> {
+        Initialising {
+            init,
+            params: TrainableParams::default(),
+        }
+    }
+
+    /// The variables with their names, in `state_dict()` order.
+    pub fn vars(&self) -> &[(String, Var)] {
+        &self.vars
+    }
+
+    /// The variable named `name`.
+    pub fn var(&self, name: &str) -> Option<&Var> {
+        self.index.get(name).map(|&i| &self.vars[i].1)
+    }
+
+    /// Number of trainable values.
+    pub fn value_count(&self) -> usize {
+        self.vars.iter().map(|(_, v)| v.elem_count()).sum()
+    }
+
+    /// Every parameter and buffer by name (for saving a checkpoint).
+    pub fn named_tensors(&self) -> Vec<(String, Tensor)> {
+        let mut out: Vec<(String, Tensor)> = self
+            .vars
+            .iter()
+            .map(|(n, v)| (n.clone(), v.as_tensor().clone()))
+            .collect();
+        let mut buffers: Vec<_> = self.buffers.iter().collect();
+        buffers.sort_by(|a, b| a.0.cmp(b.0));
+        out.extend(buffers.into_iter().map(|(n, t)| (n.clone(), t.clone())));
+        out
+    }
+}
+
+impl ParamSource for TrainableParams {
+    fn get(&mut self, name: &str, shape: &[usize]) -> Result<Tensor> {
+        let t = match (self.index.get(name), self.buffers.get(name)) {
+            (Some(&i), _) => self.vars[i].1.as_tensor().clone(),
+            (None, Some(b)) => b.clone(),
+            (None, None) => {
+                return Err(ModelError::Input {
+                    name: name.to_string(),
+                    reason: "not a parameter of the trainable network".into(),
+                })
+            }
+        };
+        if t.dims() != shape {
+            return Err(ModelError::Input {
+                name: name.to_string(),
+                reason: format!("shape {:?}, the network asks for {shape:?}", t.dims()),
+            });
+        }
+        Ok(t)
+    }
+}
+
+/// A [`ParamSource`] that turns each parameter of an initial source into a variable.
+pub struct Initialising<'a> {
+    init: &'a mut dyn ParamSource,
+    params: TrainableParams,
+}
+
+impl Initialising<'_> {
+    /// The variables created so far.
+    pub fn finish(self) -> TrainableParams {
+        self.params
+    }
+}
+
+impl ParamSource for Initialising<'_> {
+    fn get(&mut self, name: &str, shape: &[usize]) -> Result<Tensor> {
+        if let Some(existing) = self.params.var(name) {
+            return Ok(existing.as_tensor().clone());
+        }
+        let t = self
+            .init
+            .get(name, shape)?
+            .to_dtype(DType::F32)
+            .and_then(|t| t.contiguous())
+            .ctx(name)?;
+        if is_buffer(name) {
+            self.params.buffers.insert(name.to_string(), t.clone());
+            return Ok(t);
+        }
+        let var = Var::from_tensor(&t).ctx(name)?;
+        let out = var.as_tensor().clone();
+        self.params
+            .index
+            .insert(name.to_string(), self.params.vars.len());
+        self.params.vars.push((name.to_string(), var));
+        Ok(out)
     }
 }
 

@@ -45,7 +45,16 @@ impl AxisTable {
     }
 
     /// Rotate `x` (B, H, T, 2F) by split-half rotation: [a·cos − b·sin, b·cos + a·sin].
+    /// candle's rope kernel has no backward pass (its output would silently stop a gradient),
+    /// so with a gradient to keep the rotation is composed from tensor operations.
     pub fn rotate(&self, x: &Tensor) -> Result<Tensor> {
+        if x.track_op() {
+            let f = x.dim(D::Minus1)? / 2;
+            let (a, b) = (x.narrow(D::Minus1, 0, f)?, x.narrow(D::Minus1, f, f)?);
+            let first = (a.broadcast_mul(&self.cos)? - b.broadcast_mul(&self.sin)?)?;
+            let second = (b.broadcast_mul(&self.cos)? + a.broadcast_mul(&self.sin)?)?;
+            return Ok(Tensor::cat(&[first, second], D::Minus1)?);
+        }
         Ok(candle_nn::rotary_emb::rope(
             &x.contiguous()?,
             &self.cos,

@@ -113,6 +113,9 @@ impl Vit {
 
     /// cls position embedding + the grid resized to (h, w): (1, 1 + h·w, C).
     fn pos_embed_for(&self, h: usize, w: usize) -> Result<Tensor> {
+        if self.pos_embed.track_op() {
+            return self.pos_embed_differentiable(h, w);
+        }
         let mut cache = self.pos_cache.lock().unwrap_or_else(|e| e.into_inner());
         if let Some(t) = cache.get(&(h, w)) {
             return Ok(t.clone());
@@ -127,6 +130,26 @@ impl Vit {
         let t = Tensor::cat(&[cls, patches], 0)?.unsqueeze(0)?;
         cache.insert((h, w), t.clone());
         Ok(t)
+    }
+
+    /// [`Self::pos_embed_for`] as matrix products, so that a trainable `pos_embed` receives its
+    /// gradient (same weights; f32 products instead of the host's f64 sums).
+    fn pos_embed_differentiable(&self, h: usize, w: usize) -> Result<Tensor> {
+        let d = self.cfg.embed_dim;
+        let [gh, gw] = self.cfg.pos_embed_grid;
+        let pe = self.pos_embed.squeeze(0)?;
+        let cls = pe.narrow(0, 0, 1)?;
+        let grid = pe
+            .narrow(0, 1, gh * gw)?
+            .reshape((gh, gw, d))?
+            .permute((2, 0, 1))?;
+        let resized = crate::resample::resize_last_two(
+            &grid,
+            &crate::posembed::aa_bicubic_weights(gh, h),
+            &crate::posembed::aa_bicubic_weights(gw, w),
+        )?; // (d, h, w)
+        let patches = resized.permute((1, 2, 0))?.reshape((h * w, d))?;
+        Ok(Tensor::cat(&[cls, patches], 0)?.unsqueeze(0)?)
     }
 
     /// `x` (B, in_chans, H, W) → normalised patch tokens (B, h·w, C). Intermediates are recorded
