@@ -6,6 +6,7 @@
 
 pub mod criterion;
 pub mod error;
+pub mod optim;
 
 pub use criterion::{Criterion, LossReport, Stage};
 pub use error::TrainError;
