@@ -43,9 +43,9 @@ enum Command {
     /// Inspect checkpoints and run the networks on named tensors.
     #[command(subcommand)]
     Weights(commands::weights::WeightsCommand),
-    /// The paper's training recipe (SPEC-TRAIN): for now its criterion on named tensors.
-    #[command(subcommand)]
-    Train(commands::train::TrainCommand),
+    /// Train GeoFF3D with the paper's two-stage recipe (SPEC-TRAIN); `train loss` evaluates
+    /// the criterion on named tensors.
+    Train(commands::train::TrainArgs),
 }
 
 fn main() {

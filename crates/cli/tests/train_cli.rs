@@ -76,3 +76,122 @@ fn train_loss_refuses_bad_input() {
         .unwrap();
     assert!(!out.status.success());
 }
+
+/// A tiny GeoFF3D trained for a few steps on a small simulated scene.
+fn train_run(
+    scene: &std::path::Path,
+    out: &std::path::Path,
+    stop_after: Option<u32>,
+    resume: bool,
+    threads: Option<&str>,
+) -> String {
+    let config = shared().join("fixtures/model/geoff3d_tiny/config.json");
+    let mut cmd = geoff3d();
+    cmd.args(["train", "--stage", "1", "--data"])
+        .arg(scene)
+        .arg("--model-config")
+        .arg(&config)
+        .arg("--out")
+        .arg(out)
+        .args(["--steps", "3"])
+        .args([
+            "--accumulation",
+            "2",
+            "--resolution",
+            "42",
+            "--max-views",
+            "3",
+        ])
+        .args([
+            "--images-per-batch",
+            "3",
+            "--lr",
+            "1e-4",
+            "--checkpoint-every",
+            "1",
+        ]);
+    if resume {
+        cmd.arg("--resume");
+    }
+    if let Some(n) = stop_after {
+        cmd.args(["--stop-after", &n.to_string()]);
+    }
+    if let Some(t) = threads {
+        cmd.env("RAYON_NUM_THREADS", t);
+    }
+    ok(&cmd.output().unwrap())
+}
+
+/// log.jsonl without the wall-clock field.
+fn log_without_times(run: &std::path::Path) -> Vec<String> {
+    std::fs::read_to_string(run.join("log.jsonl"))
+        .unwrap()
+        .lines()
+        .map(|l| {
+            let mut v: serde_json::Value = serde_json::from_str(l).unwrap();
+            v.as_object_mut().unwrap().remove("seconds");
+            v.to_string()
+        })
+        .collect()
+}
+
+#[test]
+fn training_resumes_bit_for_bit_and_does_not_depend_on_threads() {
+    let work = tempfile::tempdir().unwrap();
+    let scene = work.path().join("scene");
+    ok(&geoff3d()
+        .args([
+            "synth", "--preset", "block", "--seed", "3", "--views", "12", "--width", "64",
+            "--height", "48", "--out",
+        ])
+        .arg(&scene)
+        .output()
+        .unwrap());
+    let straight = work.path().join("straight");
+    let text = train_run(&scene, &straight, None, false, None);
+    assert!(text.contains("step 3 of 3"), "{text}");
+    let split = work.path().join("split");
+    // Two steps on one thread, then the rest on the default pool.
+    train_run(&scene, &split, Some(2), false, Some("1"));
+    let resumed = train_run(&scene, &split, None, true, None);
+    assert!(resumed.contains("step 3 of 3"), "{resumed}");
+    for file in [
+        "checkpoint-last.safetensors",
+        "optimizer-last.safetensors",
+        "state.json",
+    ] {
+        assert!(
+            std::fs::read(straight.join(file)).unwrap() == std::fs::read(split.join(file)).unwrap(),
+            "{file} differs between a straight and a resumed run"
+        );
+    }
+    assert_eq!(log_without_times(&straight), log_without_times(&split));
+    assert_eq!(log_without_times(&straight).len(), 3);
+
+    // The checkpoint loads as GeoFF3D weights.
+    let out = geoff3d()
+        .args(["weights", "inspect"])
+        .arg(straight.join("checkpoint-last.safetensors"))
+        .arg("--config")
+        .arg(shared().join("fixtures/model/geoff3d_tiny/config.json"))
+        .output()
+        .unwrap();
+    let text = ok(&out);
+    assert!(
+        text.contains("variant: geoff3d") && text.contains("missing: 0"),
+        "{text}"
+    );
+
+    // Refusals: a second fresh run into the same directory, a resume with other settings.
+    let again = geoff3d()
+        .args(["train", "--stage", "1", "--data"])
+        .arg(&scene)
+        .arg("--model-config")
+        .arg(shared().join("fixtures/model/geoff3d_tiny/config.json"))
+        .arg("--out")
+        .arg(&straight)
+        .output()
+        .unwrap();
+    assert!(!again.status.success());
+    assert!(String::from_utf8_lossy(&again.stderr).contains("--resume"));
+}

@@ -437,7 +437,8 @@ impl WeightFile {
         &self.entries
     }
 
-    fn entry(&self, name: &str) -> Option<&TensorEntry> {
+    /// The entry named `name`, if the file has it.
+    pub fn entry(&self, name: &str) -> Option<&TensorEntry> {
         self.entries
             .binary_search_by(|e| e.name.as_str().cmp(name))
             .ok()

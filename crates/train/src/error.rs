@@ -16,6 +16,18 @@ pub enum TrainError {
     /// The inputs disagree with each other (e.g. a per-sample flag that differs between views).
     #[error("inconsistent criterion inputs: {0}")]
     Inconsistent(String),
+    /// A training data file is missing or malformed.
+    #[error("{}: {reason}", path.display())]
+    Data {
+        path: std::path::PathBuf,
+        reason: String,
+    },
+    /// Reading a scene file failed.
+    #[error(transparent)]
+    Io(#[from] geoff3d_io::IoError),
+    /// The network failed.
+    #[error(transparent)]
+    Model(#[from] geoff3d_model::ModelError),
     /// A tensor operation failed.
     #[error(transparent)]
     Candle(#[from] candle_core::Error),

@@ -71,6 +71,14 @@ impl ParamGroups {
         )
     }
 
+    /// The groups of a stage.
+    pub fn for_stage(stage: crate::Stage) -> Self {
+        match stage {
+            crate::Stage::One => Self::stage1(),
+            crate::Stage::Two => Self::stage2(),
+        }
+    }
+
     /// Every group scaled so that the default group's peak is `lr` (a user's `--lr`).
     pub fn scaled_to(&self, lr: f64) -> Self {
         let base = self.group_of("").lr;
