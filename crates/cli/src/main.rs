@@ -20,7 +20,8 @@ struct Cli {
 #[derive(Subcommand)]
 enum Command {
     /// Run the whole product on a built-in simulated survey (and plan the real example images);
-    /// about ten seconds once built, outputs in target/geoff3d-demo.
+    /// the simulated predictor, then the small network trained here; under a minute once built,
+    /// outputs in target/geoff3d-demo.
     Demo(commands::demo::DemoArgs),
     /// Read a scene and plan its SLRF chunks (footprints, tree, seams, order).
     Plan(commands::plan::PlanArgs),

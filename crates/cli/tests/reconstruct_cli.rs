@@ -253,6 +253,13 @@ fn demo_runs_and_evaluates() {
     .unwrap();
     assert!(m["fscore_5"].as_f64().unwrap() > 0.9, "{m}");
     assert!(m["seam_3d"].as_f64().unwrap().is_finite());
+    // The embedded small GeoFF3D reconstructed the same survey, scored beside it.
+    assert!(stdout.contains("trained-small"), "{stdout}");
+    let t: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(out.join("reconstruction-trained-small/metrics.json")).unwrap(),
+    )
+    .unwrap();
+    assert!(t["chamfer_l1"].as_f64().unwrap().is_finite(), "{t}");
     // A second demo replaces the first; a foreign directory is refused.
     ok(&geoff3d()
         .args([
@@ -270,6 +277,25 @@ fn demo_runs_and_evaluates() {
         .output()
         .unwrap();
     assert!(!r.status.success() && foreign.join("keep.txt").exists());
+}
+
+#[test]
+fn the_ground_plane_baseline_reconstructs_from_priors_alone() {
+    let dir = tempfile::tempdir().unwrap();
+    let scene = dir.path().join("scene");
+    synth(&scene, 20, 64, 48);
+    let out = dir.path().join("plane");
+    let r = reconstruct(&scene, &out, &["--predictor", "ground-plane"]);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let report = std::fs::read_to_string(out.join("report.json")).unwrap();
+    assert!(report.contains("ground-plane"), "{report}");
+    let bad = reconstruct(
+        &scene,
+        &dir.path().join("x"),
+        &["--predictor", "ground-plane:high"],
+    );
+    assert!(!bad.status.success());
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("expected a height in metres"));
 }
 
 #[test]

@@ -7,6 +7,7 @@
 pub mod align;
 pub mod error;
 pub mod fuse;
+pub mod ground_plane;
 pub mod maps;
 pub mod perturb;
 pub mod plan;

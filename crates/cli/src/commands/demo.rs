@@ -1,8 +1,9 @@
-//! `geoff3d demo`: the whole product on a fresh machine in about ten seconds. A built-in
-//! simulated block survey is generated, reconstructed with the simulated predictor (prior noise
-//! as in the paper), evaluated against its ground truth, and drawn (top view by height, side
-//! profile along the flight axis); then the real drone images of the example survey are read
-//! (EXIF/XMP) and planned.
+//! `geoff3d demo`: the whole product on a fresh machine in seconds. A built-in simulated block
+//! survey is generated, reconstructed with the simulated predictor (prior noise as in the
+//! paper), evaluated against its ground truth, and drawn (top view by height, side profile
+//! along the flight axis); the same survey is reconstructed again with the small GeoFF3D this
+//! project trained (embedded in the binary, `models/geoff3d-small`) and scored beside it; then
+//! the real drone images of the example survey are read (EXIF/XMP) and planned.
 
 use crate::commands::eval::{run_input, write_metrics};
 use crate::commands::flag_defaults;
@@ -26,6 +27,13 @@ use std::time::Instant;
 
 /// Marker file: a directory holding it was written by `geoff3d demo` and may be replaced.
 const MARKER: &str = "geoff3d-demo.txt";
+
+/// The small GeoFF3D trained by this project (`models/geoff3d-small/README.md`), embedded so
+/// the demo needs no download.
+const SMALL_WEIGHTS: &[u8] = include_bytes!("../../../../models/geoff3d-small/weights.safetensors");
+const SMALL_CONFIG: &str = include_str!("../../../../models/geoff3d-small/config.json");
+/// Its training resolution (long side), which it is run at.
+const SMALL_SIDE: u32 = 112;
 
 #[derive(Args, Debug)]
 pub struct DemoArgs {
@@ -112,14 +120,14 @@ pub fn run(args: DemoArgs) -> Result<()> {
     prepare(&args.out)?;
     let scene_dir = args.out.join("scene");
     let rec = args.out.join("reconstruction");
-    println!("geoff3d demo: SLRF on a SIMULATED block survey. The predictor is simulated (ground truth plus seeded errors); no network weights are used.");
+    println!("geoff3d demo: SLRF on a SIMULATED block survey, first with the simulated predictor (ground truth plus seeded errors), then with the small GeoFF3D network this project trained on other simulated scenes.");
     let mut options = SynthOptions::new(Preset::Block, args.seed);
     options.views = Some(args.views);
     options.width = args.width;
     options.height = args.height;
     let written = generate_with_progress(&options, &scene_dir)?;
     println!(
-        "1/4 simulated block scene: {} views at {}×{} → {}",
+        "1/5 simulated block scene: {} views at {}×{} → {}",
         written.names.len(),
         args.width,
         args.height,
@@ -136,7 +144,7 @@ pub fn run(args: DemoArgs) -> Result<()> {
         ..flag_defaults()
     };
     let report = reconstruct_scene(&scene_dir, &rec, &plan_opts, &run_opts, OutputMode::Force)?;
-    println!("2/4 reconstruction (priors perturbed as in the paper):");
+    println!("2/5 reconstruction (priors perturbed as in the paper):");
     print!("{}", summary(&report, &rec));
 
     let opts = EvalOptions {
@@ -145,7 +153,7 @@ pub fn run(args: DemoArgs) -> Result<()> {
     };
     let metrics = evaluate(run_input(&rec, &scene_dir, &opts)?, &opts)?;
     write_metrics(&metrics, &rec.join("metrics.json"))?;
-    println!("3/4 evaluation against the ground truth (--align paper):");
+    println!("3/5 evaluation against the ground truth (--align paper):");
     println!("    {:<20} {:>10}", "metric", "value");
     for (key, unit) in KEY_METRICS {
         let v = metrics.get(key).unwrap_or(f64::NAN);
@@ -163,9 +171,11 @@ pub fn run(args: DemoArgs) -> Result<()> {
         println!("    wrote {}", p.display());
     }
 
+    trained_small_row(&args, &scene_dir, &plan_opts, &metrics)?;
+
     if args.images.is_dir() {
         println!(
-            "4/4 real drone images: EXIF/XMP import and plan of {}",
+            "5/5 real drone images: EXIF/XMP import and plan of {}",
             args.images.display()
         );
         let scene = load_scene_with_progress(&args.images, &plan_opts)?;
@@ -179,7 +189,7 @@ pub fn run(args: DemoArgs) -> Result<()> {
         println!("    (reconstructing real images needs network weights: geoff3d reconstruct DIR --predictor geoff3d --weights FILE)");
     } else {
         println!(
-            "4/4 real-image example skipped: {} not found (pass --images DIR)",
+            "5/5 real-image example skipped: {} not found (pass --images DIR)",
             args.images.display()
         );
     }
@@ -192,6 +202,61 @@ pub fn run(args: DemoArgs) -> Result<()> {
         } else {
             "replaced by the next demo"
         }
+    );
+    Ok(())
+}
+
+/// Step 4: the same survey with the embedded small GeoFF3D, its metrics beside the simulated
+/// predictor's.
+fn trained_small_row(
+    args: &DemoArgs,
+    scene_dir: &Path,
+    plan_opts: &PlanOptions,
+    simulated: &geoff3d_eval::Report,
+) -> Result<()> {
+    let net_dir = args.out.join("network");
+    std::fs::create_dir_all(&net_dir)
+        .with_context(|| format!("cannot create {}", net_dir.display()))?;
+    let weights = net_dir.join("weights.safetensors");
+    let config = net_dir.join("config.json");
+    std::fs::write(&weights, SMALL_WEIGHTS)
+        .with_context(|| format!("cannot write {}", weights.display()))?;
+    std::fs::write(&config, SMALL_CONFIG)
+        .with_context(|| format!("cannot write {}", config.display()))?;
+    let rec = args.out.join("reconstruction-trained-small");
+    let run_opts = RunOptions {
+        predictor: "geoff3d".into(),
+        weights: Some(weights),
+        model_config: Some(config.display().to_string()),
+        max_side: SMALL_SIDE,
+        seed: args.seed,
+        perturb: Some(PerturbArg::Paper),
+        ..flag_defaults()
+    };
+    let started = Instant::now();
+    reconstruct_scene(scene_dir, &rec, plan_opts, &run_opts, OutputMode::Force)?;
+    let opts = EvalOptions {
+        seed: args.seed,
+        ..Default::default()
+    };
+    let metrics = evaluate(run_input(&rec, scene_dir, &opts)?, &opts)?;
+    write_metrics(&metrics, &rec.join("metrics.json"))?;
+    println!(
+        "4/5 the same survey with the small GeoFF3D trained by this project (a real network, {SMALL_SIDE} px, {:.1} s) → {}",
+        started.elapsed().as_secs_f64(),
+        rec.display()
+    );
+    println!(
+        "    {:<20} {:>10} {:>14}",
+        "metric", "simulated", "trained-small"
+    );
+    for (key, unit) in KEY_METRICS {
+        let a = simulated.get(key).unwrap_or(f64::NAN);
+        let b = metrics.get(key).unwrap_or(f64::NAN);
+        println!("    {key:<20} {a:>10.4} {b:>14.4} {unit}");
+    }
+    println!(
+        "    (how it was trained and how it compares with a naive baseline: docs/training.md)"
     );
     Ok(())
 }

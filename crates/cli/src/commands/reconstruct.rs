@@ -61,7 +61,8 @@ pub enum KeepArg {
 #[derive(Args, Clone, Debug)]
 pub struct RunOptions {
     /// Predictor: `simulated[:anchored|free|PROFILE.toml]` (needs GT cams/ + depth/),
-    /// `geoff3d`, `pi3x` or `pi3` (need --weights).
+    /// `ground-plane[:HEIGHT]` (the naive baseline: cameras at their priors, depth to the
+    /// planner's ground plane), `geoff3d`, `pi3x` or `pi3` (need --weights).
     #[arg(long, default_value = "simulated")]
     pub predictor: String,
     /// Network weights (.safetensors or .pth).
@@ -215,6 +216,21 @@ impl RunOptions {
                 )?;
                 Ok(Box::new(p))
             }
+            "ground-plane" => {
+                let ground = match arg {
+                    Some(h) => h
+                        .parse::<f64>()
+                        .ok()
+                        .filter(|h| h.is_finite())
+                        .with_context(|| {
+                            format!("--predictor ground-plane:{h}: expected a height in metres")
+                        })?,
+                    None => geoff3d_slrf::plan::ground_height(scene, None).value,
+                };
+                Ok(Box::new(geoff3d_slrf::ground_plane::GroundPlanePredictor {
+                    ground,
+                }))
+            }
             "geoff3d" | "pi3x" | "pi3" => {
                 let Some(w) = &self.weights else {
                     bail!("--predictor {name} needs --weights FILE (.safetensors or .pth); no weights are bundled")
@@ -249,7 +265,7 @@ impl RunOptions {
                 )
             }
             other => {
-                bail!("unknown predictor {other:?}: use simulated[:PROFILE], geoff3d, pi3x or pi3")
+                bail!("unknown predictor {other:?}: use simulated[:PROFILE], ground-plane[:HEIGHT], geoff3d, pi3x or pi3")
             }
         }
     }

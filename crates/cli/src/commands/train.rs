@@ -62,6 +62,10 @@ pub struct TrainRunArgs {
     /// [default: 1e-5 in stage 1, 5e-6 in stage 2].
     #[arg(long)]
     pub lr: Option<f64>,
+    /// Every module at --lr instead of the stage's per-module rates (made for a pretrained
+    /// Pi3X; from scratch they would all but freeze the encoder).
+    #[arg(long)]
+    pub uniform_lr: bool,
     /// Long side of the training images, a multiple of 14 [default: 224 / 518].
     #[arg(long)]
     pub resolution: Option<u32>,
@@ -146,6 +150,7 @@ fn run_training(args: TrainRunArgs) -> anyhow::Result<()> {
         anyhow::ensure!(lr > 0.0 && lr.is_finite(), "--lr must be positive");
         config.lr = lr;
     }
+    config.uniform_lr = args.uniform_lr;
     if let Some(side) = args.resolution {
         anyhow::ensure!(
             side >= 28 && side % 14 == 0,
@@ -197,7 +202,12 @@ fn run_training(args: TrainRunArgs) -> anyhow::Result<()> {
             human_duration(started.elapsed().as_secs_f64()),
             out.display()
         ),
-        None => println!("nothing to do: {} is at step {} already", out.display(), config.steps),
+        None => println!(
+            "no step run in this invocation: {} is at step {} of {}",
+            out.display(),
+            trained.start,
+            config.steps
+        ),
     }
     Ok(())
 }

@@ -70,6 +70,8 @@ impl AdamW {
         let bias1 = 1.0 - s.beta1.powi(t);
         let bias2_sqrt = (1.0 - s.beta2.powi(t)).sqrt();
         for (i, (p, g)) in params.iter().zip(grads).enumerate() {
+            // The state never holds a graph (see the trainer's detached gradients).
+            let g = &g.detach();
             let (m, v) = &self.moments[i];
             // m + (1 − β₁)(g − m): PyTorch's `lerp_`, the same value with its rounding.
             let m = (m + ((g - m)? * (1.0 - s.beta1))?)?;
@@ -77,9 +79,27 @@ impl AdamW {
             let decayed = (p.as_tensor() * (1.0 - lr[i] * decay[i]))?;
             let denom = ((v.sqrt()? / bias2_sqrt)? + s.eps)?;
             let update = ((&m / denom)? * (lr[i] / bias1))?;
-            p.set(&(decayed - update)?)?;
-            self.moments[i] = (m, v);
+            p.set(&(decayed - update)?.detach())?;
+            self.moments[i] = (m.detach(), v.detach());
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use candle_core::Device;
+
+    /// Gradients from backprop reference their graph; the state must not keep it (a leak of
+    /// every step's graph, 24 GB after twenty steps of a small network, before this rule).
+    #[test]
+    fn state_holds_no_graph() {
+        let p = Var::new(&[1.0f32, -2.0], &Device::Cpu).unwrap();
+        let g = (p.as_tensor() * 3.0).unwrap(); // tracked, as a backprop gradient can be
+        assert!(g.track_op());
+        let mut opt = AdamW::new(&[&p], AdamWSettings::default()).unwrap();
+        opt.update(&[&p], &[g], &[0.1], &[0.0]).unwrap();
+        assert!(!opt.moments[0].0.track_op() && !opt.moments[0].1.track_op());
     }
 }

@@ -71,6 +71,18 @@ impl ParamGroups {
         )
     }
 
+    /// One group for every parameter (the stages' floor ratio min/lr = 1/200 kept).
+    pub fn uniform(lr: f64, min_lr: f64) -> Self {
+        Self::new(
+            vec![ParamGroup {
+                prefix: String::new(),
+                lr,
+                min_lr,
+            }],
+            0.05,
+        )
+    }
+
     /// The groups of a stage.
     pub fn for_stage(stage: crate::Stage) -> Self {
         match stage {

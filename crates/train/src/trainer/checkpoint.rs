@@ -12,6 +12,9 @@ use std::path::{Path, PathBuf};
 pub const WEIGHTS_FILE: &str = "checkpoint-last.safetensors";
 pub const OPTIMIZER_FILE: &str = "optimizer-last.safetensors";
 pub const STATE_FILE: &str = "state.json";
+/// The weights before the first step of a run started from the constructor's initialisation
+/// (the "untrained" network of the same seed; with `--init` the start is that file).
+pub const INITIAL_WEIGHTS_FILE: &str = "checkpoint-initial.safetensors";
 
 /// What a run needs to continue besides the tensors.
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
@@ -27,6 +30,12 @@ fn data_error(path: &Path, reason: impl std::fmt::Display) -> TrainError {
         path: path.to_path_buf(),
         reason: reason.to_string(),
     }
+}
+
+/// Writes the weights alone (the initial network).
+pub fn save_weights(path: &Path, weights: &[(String, Tensor)]) -> Result<()> {
+    let weights: HashMap<String, Tensor> = weights.iter().cloned().collect();
+    save_atomic(&weights, path)
 }
 
 fn save_atomic(tensors: &HashMap<String, Tensor>, path: &Path) -> Result<()> {

@@ -57,6 +57,10 @@ pub struct TrainConfig {
     pub images_per_batch: usize,
     /// Write a checkpoint every this many steps (and at the end).
     pub checkpoint_every: u64,
+    /// Every module at `lr` instead of the stage's per-module rates (which are made for a
+    /// pretrained Pi3X and would all but freeze a network trained from scratch).
+    #[serde(default)]
+    pub uniform_lr: bool,
 }
 
 impl TrainConfig {
@@ -91,6 +95,7 @@ impl TrainConfig {
             max_views: sample.max_views,
             images_per_batch: sample.images_per_batch,
             checkpoint_every: 50,
+            uniform_lr: false,
         })
     }
 
@@ -120,6 +125,8 @@ pub trait Progress {
 /// A run's result.
 #[derive(Debug)]
 pub struct Trained {
+    /// The step the invocation started from (0 for a fresh run).
+    pub start: u64,
     pub last: Option<StepLog>,
     /// Parameters not found in the `--init` checkpoint (constructor values used).
     pub initialised_from_constructor: Vec<String>,
@@ -213,7 +220,11 @@ pub fn train(
     sample.images_per_batch = config.images_per_batch;
     sample.patch = cfg.encoder.patch_size as u32;
 
-    let groups = ParamGroups::for_stage(stage).scaled_to(config.lr);
+    let groups = if config.uniform_lr {
+        ParamGroups::uniform(config.lr, config.lr * 5e-3)
+    } else {
+        ParamGroups::for_stage(stage).scaled_to(config.lr)
+    };
     let (mut params, from_constructor, mut adamw, start) = if resume {
         let saved = checkpoint::load(out, device)?;
         let (params, _) = initial_params(&cfg, &Init::Checkpoint(saved.weights.clone()), device)?;
@@ -232,6 +243,12 @@ pub fn train(
         (params, Vec::new(), adamw, saved.state.step)
     } else {
         let (params, missing) = initial_params(&cfg, &config.init, device)?;
+        if matches!(config.init, Init::Constructor { .. }) {
+            checkpoint::save_weights(
+                &out.join(checkpoint::INITIAL_WEIGHTS_FILE),
+                &params.named_tensors(),
+            )?;
+        }
         let vars: Vec<&candle_core::Var> = params.vars().iter().map(|(_, v)| v).collect();
         let adamw = AdamW::new(&vars, AdamWSettings::default())?;
         (params, missing, adamw, 0)
@@ -287,8 +304,10 @@ pub fn train(
             let current: Vec<Tensor> = params
                 .vars()
                 .iter()
+                // Detached: a gradient computed by backprop still references the step's graph,
+                // and summing or storing it would keep every step's graph alive.
                 .map(|(_, v)| match grads.get(v.as_tensor()) {
-                    Some(g) => Ok(g.clone()),
+                    Some(g) => Ok(g.detach()),
                     None => v.as_tensor().zeros_like(),
                 })
                 .collect::<candle_core::Result<_>>()?;
@@ -347,6 +366,7 @@ pub fn train(
         last = Some(record);
     }
     Ok(Trained {
+        start,
         last,
         initialised_from_constructor: from_constructor,
         parameters: params.value_count(),
