@@ -43,29 +43,22 @@ fn train_loss_writes_the_fixture_keys_and_the_reference_total() {
 #[test]
 fn train_loss_refuses_bad_input() {
     let work = tempfile::tempdir().unwrap();
-    let missing = work.path().join("absent.safetensors");
-    let out = geoff3d()
-        .args(["train", "loss", "--stage", "2", "--inputs"])
-        .arg(&missing)
-        .arg("--out")
-        .arg(work.path().join("o.safetensors"))
-        .output()
-        .unwrap();
-    assert!(!out.status.success());
-    let err = String::from_utf8_lossy(&out.stderr);
+    // The error of `train loss` on `inputs`.
+    let refusal = |inputs: &std::path::Path| {
+        let out = geoff3d()
+            .args(["train", "loss", "--stage", "1", "--inputs"])
+            .arg(inputs)
+            .arg("--out")
+            .arg(work.path().join("o.safetensors"))
+            .output()
+            .unwrap();
+        assert!(!out.status.success());
+        String::from_utf8_lossy(&out.stderr).to_string()
+    };
+    let err = refusal(&work.path().join("absent.safetensors"));
     assert!(err.contains("absent.safetensors"), "{err}");
-
     // A tensor file without the batch: the first missing name is reported.
-    let weights = shared().join("fixtures/model/pi3_tiny/weights.safetensors");
-    let out = geoff3d()
-        .args(["train", "loss", "--stage", "1", "--inputs"])
-        .arg(&weights)
-        .arg("--out")
-        .arg(work.path().join("o.safetensors"))
-        .output()
-        .unwrap();
-    assert!(!out.status.success());
-    let err = String::from_utf8_lossy(&out.stderr);
+    let err = refusal(&shared().join("fixtures/model/pi3_tiny/weights.safetensors"));
     assert!(err.contains("missing tensor `gt.valid_mask`"), "{err}");
 
     let out = geoff3d()

@@ -73,16 +73,7 @@ mod tests {
             let want = x.upsample_bilinear2d(oh, ow, false).unwrap();
             let got =
                 resize_last_two(&x, &bilinear_weights(5, oh), &bilinear_weights(7, ow)).unwrap();
-            let d: f32 = (want - got)
-                .unwrap()
-                .abs()
-                .unwrap()
-                .flatten_all()
-                .unwrap()
-                .max(0)
-                .unwrap()
-                .to_scalar()
-                .unwrap();
+            let d = crate::compare::max_abs(&(want - got).unwrap()).unwrap();
             assert!(d < 1e-5, "{oh}×{ow}: {d}");
         }
     }

@@ -20,14 +20,7 @@ fn load(file: &str) -> HashMap<String, Tensor> {
 }
 
 fn max_abs(t: &Tensor) -> f32 {
-    t.abs()
-        .unwrap()
-        .flatten_all()
-        .unwrap()
-        .max(0)
-        .unwrap()
-        .to_scalar()
-        .unwrap()
+    geoff3d_model::compare::max_abs(t).unwrap()
 }
 
 #[test]

@@ -37,14 +37,7 @@ fn load(path: PathBuf) -> HashMap<String, Tensor> {
 }
 
 fn max_abs(t: &Tensor) -> f32 {
-    t.abs()
-        .unwrap()
-        .flatten_all()
-        .unwrap()
-        .max(0)
-        .unwrap()
-        .to_scalar()
-        .unwrap()
+    geoff3d_model::compare::max_abs(t).unwrap()
 }
 
 fn check_case(stage: u8, case: &str) {

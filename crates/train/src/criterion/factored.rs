@@ -5,7 +5,7 @@ use super::exclusion::mean_without_worst;
 use super::inputs::{GroundTruth, Predictions};
 use super::ops::{log1p, log_map, mean_of_concat, robust};
 use super::quaternion::{inverse, multiply, rotate, to_rotation};
-use super::scale::{average_distance, divide_per_sample, view};
+use super::scale::{average_distance, divide_per_sample, view, views as views_of};
 use super::surface::{gradient_matching_loss, normal_loss};
 use super::Part;
 use candle_core::{Result, Tensor, D};
@@ -96,9 +96,7 @@ pub fn rows(t: &Tensor, samples: &[usize]) -> Result<Tensor> {
 pub fn factored_geometry(gt: &GroundTruth, pred: &Predictions) -> Result<(Tensor, Vec<Part>)> {
     let shape = gt.shape();
     let views = shape.views;
-    let masks: Vec<Tensor> = (0..views)
-        .map(|v| view(&gt.mask, v))
-        .collect::<Result<_>>()?;
+    let masks: Vec<Tensor> = views_of(&gt.mask)?;
 
     // The GT and the prediction in their own view-0 camera frames.
     let gt_pose0 = view(&gt.camera_pose, 0)?;

@@ -40,3 +40,8 @@ pub fn divide_per_sample(t: &Tensor, factor: &Tensor) -> Result<Tensor> {
 pub fn view(t: &Tensor, v: usize) -> Result<Tensor> {
     t.narrow(1, v, 1)?.squeeze(1)
 }
+
+/// Every view of a stacked (B, N, …) tensor.
+pub fn views(t: &Tensor) -> Result<Vec<Tensor>> {
+    (0..t.dim(1)?).map(|v| view(t, v)).collect()
+}

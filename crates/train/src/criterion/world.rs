@@ -6,7 +6,7 @@ use super::factored::{pose_between, rows};
 use super::inputs::{GroundTruth, Predictions};
 use super::ops::{mean_of_concat, robust};
 use super::quaternion::to_rotation;
-use super::scale::{average_distance, divide_per_sample, view};
+use super::scale::{average_distance, divide_per_sample, view, views as views_of};
 use super::Part;
 use candle_core::{Result, Tensor, D};
 
@@ -23,12 +23,8 @@ pub fn world_points(
     detach_geometry: bool,
 ) -> Result<(Tensor, Vec<Part>)> {
     let views = gt.shape().views;
-    let masks: Vec<Tensor> = (0..views)
-        .map(|v| view(&gt.mask, v))
-        .collect::<Result<_>>()?;
-    let gt_points: Vec<Tensor> = (0..views)
-        .map(|v| view(&gt.pts3d, v))
-        .collect::<Result<_>>()?;
+    let masks: Vec<Tensor> = views_of(&gt.mask)?;
+    let gt_points: Vec<Tensor> = views_of(&gt.pts3d)?;
     let pred_points: Vec<Tensor> = (0..views)
         .map(|v| {
             if !detach_geometry {
@@ -85,15 +81,9 @@ pub fn world_pose(gt: &GroundTruth, pred: &Predictions) -> Result<Tensor> {
     let shape = gt.shape();
     let views = shape.views;
     let device = gt.mask.device();
-    let masks: Vec<Tensor> = (0..views)
-        .map(|v| view(&gt.mask, v))
-        .collect::<Result<_>>()?;
-    let gt_points: Vec<Tensor> = (0..views)
-        .map(|v| view(&gt.pts3d, v))
-        .collect::<Result<_>>()?;
-    let pred_points: Vec<Tensor> = (0..views)
-        .map(|v| view(&pred.pts3d, v))
-        .collect::<Result<_>>()?;
+    let masks: Vec<Tensor> = views_of(&gt.mask)?;
+    let gt_points: Vec<Tensor> = views_of(&gt.pts3d)?;
+    let pred_points: Vec<Tensor> = views_of(&pred.pts3d)?;
     let gt_factor = average_distance(&gt_points, &masks)?;
     let pred_factor = average_distance(&pred_points, &masks)?;
     let gt_trans = divide_per_sample(&gt.trans, &gt_factor)?;

@@ -122,24 +122,32 @@ fn blur_plane(plane: &mut [f32], width: usize, height: usize, sigma: f32) {
     let total: f32 = weights.iter().sum();
     let weights: Vec<f32> = weights.iter().map(|w| w / total).collect();
     let mut tmp = vec![0f32; plane.len()];
+    convolve_axis(plane, &mut tmp, (width, height), &weights, radius, true);
+    convolve_axis(&tmp, plane, (width, height), &weights, radius, false);
+}
+
+/// One pass of a separable filter along x (`horizontal`) or y, edges clamped.
+fn convolve_axis(
+    src: &[f32],
+    dst: &mut [f32],
+    (width, height): (usize, usize),
+    weights: &[f32],
+    radius: isize,
+    horizontal: bool,
+) {
     for y in 0..height {
         for x in 0..width {
             let mut acc = 0.0;
             for (k, w) in weights.iter().enumerate() {
-                let sx = (x as isize + k as isize - radius).clamp(0, width as isize - 1) as usize;
-                acc += w * plane[y * width + sx];
+                let d = k as isize - radius;
+                let (sx, sy) = if horizontal {
+                    ((x as isize + d).clamp(0, width as isize - 1) as usize, y)
+                } else {
+                    (x, (y as isize + d).clamp(0, height as isize - 1) as usize)
+                };
+                acc += w * src[sy * width + sx];
             }
-            tmp[y * width + x] = acc;
-        }
-    }
-    for y in 0..height {
-        for x in 0..width {
-            let mut acc = 0.0;
-            for (k, w) in weights.iter().enumerate() {
-                let sy = (y as isize + k as isize - radius).clamp(0, height as isize - 1) as usize;
-                acc += w * tmp[sy * width + x];
-            }
-            plane[y * width + x] = acc;
+            dst[y * width + x] = acc;
         }
     }
 }
@@ -167,5 +175,17 @@ mod tests {
         // Heights only scale and shift: the up axis is kept.
         let dz = aug.point(&Vec3::new(0.0, 0.0, 1.0)) - aug.point(&Vec3::zeros());
         assert!((dz - Vec3::new(0.0, 0.0, aug.scale)).norm() < 1e-12);
+    }
+
+    #[test]
+    fn blur_keeps_constants_and_mass() {
+        let mut flat = vec![0.5f32; 7 * 5];
+        blur_plane(&mut flat, 7, 5, 0.8);
+        assert!(flat.iter().all(|&v| (v - 0.5).abs() < 1e-6));
+        let mut spike = vec![0f32; 9 * 9];
+        spike[4 * 9 + 4] = 1.0;
+        blur_plane(&mut spike, 9, 9, 0.7);
+        assert!((spike.iter().sum::<f32>() - 1.0).abs() < 1e-5);
+        assert!(spike[4 * 9 + 4] < 1.0 && (spike[4 * 9 + 3] - spike[4 * 9 + 5]).abs() < 1e-7);
     }
 }
