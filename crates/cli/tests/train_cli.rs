@@ -188,3 +188,27 @@ fn training_resumes_bit_for_bit_and_does_not_depend_on_threads() {
     assert!(!again.status.success());
     assert!(String::from_utf8_lossy(&again.stderr).contains("--resume"));
 }
+
+#[test]
+fn bench_train_step_reports_each_part() {
+    let out = geoff3d()
+        .args(["bench", "train-step", "--model-config"])
+        .arg(shared().join("fixtures/model/geoff3d_tiny/config.json"))
+        .args(["--with-optimizer", "--width", "42", "--height", "28"])
+        .output()
+        .unwrap();
+    let text = ok(&out);
+    for part in [
+        "| forward + criterion |",
+        "| backward |",
+        "| clip + AdamW update | 0",
+    ] {
+        assert!(text.contains(part), "{part}: {text}");
+    }
+    let bad = geoff3d()
+        .args(["bench", "train-step", "--width", "50"])
+        .output()
+        .unwrap();
+    assert!(!bad.status.success());
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("multiples of 14"));
+}

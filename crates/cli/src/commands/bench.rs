@@ -13,6 +13,9 @@ pub enum BenchCommand {
     /// The whole pipeline on large simulated surveys: time per stage and peak RSS, for one or
     /// several sizes (with the growth per view).
     Scale(crate::commands::bench_scale::ScaleArgs),
+    /// One training micro-step of a GeoFF3D config (default: full size, 2 views at 224×168):
+    /// time and peak memory of forward, backward and the optimiser update.
+    TrainStep(crate::commands::bench_train::TrainStepArgs),
     /// The DSM and orthophoto against a simulated scene's exact surface at two GSDs.
     Maps(crate::commands::bench_maps::MapsBenchArgs),
     /// Every file parser under a seeded mutation fuzzer for a fixed budget (zero panics).
@@ -63,6 +66,7 @@ pub fn run(cmd: BenchCommand) -> Result<()> {
         BenchCommand::Scale(a) => crate::commands::bench_scale::scale(a),
         BenchCommand::Fuzz(a) => crate::commands::bench_fuzz::fuzz(a),
         BenchCommand::Maps(a) => crate::commands::bench_maps::run(a),
+        BenchCommand::TrainStep(a) => crate::commands::bench_train::run(a),
         BenchCommand::Plan {
             views,
             repeat,

@@ -5,6 +5,7 @@ pub mod bench_fuzz;
 pub mod bench_maps;
 pub mod bench_scale;
 pub mod bench_slrf;
+pub mod bench_train;
 pub mod demo;
 pub mod eval;
 pub mod export;

@@ -153,7 +153,7 @@ fn run_training(args: TrainRunArgs) -> anyhow::Result<()> {
     config.uniform_lr = args.uniform_lr;
     if let Some(side) = args.resolution {
         anyhow::ensure!(
-            side >= 28 && side % 14 == 0,
+            side >= 28 && side.is_multiple_of(14),
             "--resolution must be a multiple of 14, at least 28"
         );
         config.long_side = side;

@@ -61,6 +61,10 @@ pub struct SampleSettings {
     pub long_side: u32,
     pub patch: u32,
     pub priors: PriorSettings,
+    /// Benchmarks: exactly this many views per sample, instead of a draw in [2, Vmax].
+    pub fixed_views: Option<usize>,
+    /// Benchmarks: this (W, H) instead of a draw among the options.
+    pub fixed_resolution: Option<(u32, u32)>,
 }
 
 impl SampleSettings {
@@ -73,6 +77,8 @@ impl SampleSettings {
                 long_side: 224,
                 patch: 14,
                 priors: PriorSettings::stage1(),
+                fixed_views: None,
+                fixed_resolution: None,
             },
             Stage::Two => Self {
                 stage,
@@ -81,6 +87,8 @@ impl SampleSettings {
                 long_side: 518,
                 patch: 14,
                 priors: PriorSettings::stage2(),
+                fixed_views: None,
+                fixed_resolution: None,
             },
         }
     }
@@ -212,10 +220,15 @@ pub fn make_batch(
             "no scene with two views to sample".into(),
         ));
     }
-    let views = rng.gen_range(2..=settings.max_views.max(2)).min(largest);
+    let drawn_views = rng.gen_range(2..=settings.max_views.max(2));
+    let views = settings
+        .fixed_views
+        .unwrap_or(drawn_views)
+        .clamp(2, largest);
     let samples = (settings.images_per_batch / views).max(1);
     let options = settings.resolutions();
-    let (width, height) = options[rng.gen_range(0..options.len())];
+    let drawn = options[rng.gen_range(0..options.len())];
+    let (width, height) = settings.fixed_resolution.unwrap_or(drawn);
     let eligible: Vec<&TrainingScene> = scenes.iter().filter(|s| s.views.len() >= views).collect();
     let mut flat = Flat::default();
     let mut synthetic = Vec::with_capacity(samples);

@@ -140,8 +140,8 @@ fn data_error(path: &Path, reason: impl std::fmt::Display) -> TrainError {
     }
 }
 
-/// The trainable parameters at the start of a fresh run.
-fn initial_params(
+/// The trainable parameters at the start of a fresh run, with the names `init` lacked.
+pub fn initial_params(
     cfg: &ModelConfig,
     init: &Init,
     device: &Device,
@@ -275,42 +275,25 @@ pub fn train(
         for micro in 0..config.accumulation {
             let index = step * config.accumulation as u64 + micro as u64;
             let batch = make_batch(&scenes, &sample, config.seed, index, device)?;
-            let net = Network::load(&cfg, &mut Params::new(&mut params), device)?;
-            let out = net.forward(&batch.inputs, &mut Trace::off())?;
-            let take = |k: &str| {
-                out.get(k)
-                    .cloned()
-                    .ok_or_else(|| TrainError::Inconsistent(format!("the network gave no `{k}`")))
-            };
-            let network = NetworkOutputs {
-                points: take("points")?,
-                local_points: take("local_points")?,
-                camera_poses: take("camera_poses")?,
-            };
-            let report = criterion.evaluate(&batch.gt, &network.to_predictions()?)?;
-            let scaled = crate::criterion::scale_by_views(&report.total, batch.views)?;
-            let value = scaled.to_scalar::<f32>()? as f64;
-            if !value.is_finite() || value > MAX_LOSS {
-                return Err(TrainError::Inconsistent(format!(
-                    "step {} (batch {index}): loss·2/V = {value}; stopping as the reference does (non-finite or > {MAX_LOSS})",
-                    step + 1
-                )));
+            let micro_step = micro_step(
+                &cfg,
+                &mut params,
+                &criterion,
+                &batch,
+                config.accumulation,
+                device,
+            )
+            .map_err(|e| match e {
+                TrainError::Inconsistent(m) => {
+                    TrainError::Inconsistent(format!("step {} (batch {index}): {m}", step + 1))
+                }
+                other => other,
+            })?;
+            totals[0] += micro_step.total;
+            for (k, t) in micro_step.terms.iter().enumerate() {
+                totals[k + 1] += t;
             }
-            totals[0] += report.total.to_scalar::<f32>()? as f64;
-            for (k, t) in report.terms.iter().enumerate() {
-                totals[k + 1] += t.to_scalar::<f32>()? as f64;
-            }
-            let grads = (scaled / config.accumulation as f64)?.backward()?;
-            let current: Vec<Tensor> = params
-                .vars()
-                .iter()
-                // Detached: a gradient computed by backprop still references the step's graph,
-                // and summing or storing it would keep every step's graph alive.
-                .map(|(_, v)| match grads.get(v.as_tensor()) {
-                    Some(g) => Ok(g.detach()),
-                    None => v.as_tensor().zeros_like(),
-                })
-                .collect::<candle_core::Result<_>>()?;
+            let current = micro_step.grads;
             sums = Some(match sums {
                 None => current,
                 Some(acc) => acc
@@ -370,6 +353,76 @@ pub fn train(
         last,
         initialised_from_constructor: from_constructor,
         parameters: params.value_count(),
+    })
+}
+
+/// One micro-batch's contribution to a step.
+pub struct MicroStep {
+    /// ∂(loss·2/V ÷ accumulation)/∂parameter, detached, in the parameters' order.
+    pub grads: Vec<Tensor>,
+    /// The criterion's total and its four unweighted terms.
+    pub total: f64,
+    pub terms: [f64; 4],
+    /// Seconds of the forward pass with the criterion, and of the backward pass.
+    pub forward_seconds: f64,
+    pub backward_seconds: f64,
+}
+
+/// Forward of `batch` through the network built from `params`, the criterion, and its
+/// backward pass (scaled by 2/V and ÷ `accumulation`). Refuses a loss the reference would stop
+/// on (non-finite, or above 1000 after the 2/V scaling).
+pub fn micro_step(
+    cfg: &ModelConfig,
+    params: &mut TrainableParams,
+    criterion: &Criterion,
+    batch: &crate::samples::Batch,
+    accumulation: usize,
+    device: &Device,
+) -> Result<MicroStep> {
+    let started = std::time::Instant::now();
+    let net = Network::load(cfg, &mut Params::new(params), device)?;
+    let out = net.forward(&batch.inputs, &mut Trace::off())?;
+    let take = |k: &str| {
+        out.get(k)
+            .cloned()
+            .ok_or_else(|| TrainError::Inconsistent(format!("the network gave no `{k}`")))
+    };
+    let network = NetworkOutputs {
+        points: take("points")?,
+        local_points: take("local_points")?,
+        camera_poses: take("camera_poses")?,
+    };
+    let report = criterion.evaluate(&batch.gt, &network.to_predictions()?)?;
+    let scaled = crate::criterion::scale_by_views(&report.total, batch.views)?;
+    let value = scaled.to_scalar::<f32>()? as f64;
+    if !value.is_finite() || value > MAX_LOSS {
+        return Err(TrainError::Inconsistent(format!(
+            "loss·2/V = {value}; stopping as the reference does (non-finite or > {MAX_LOSS})"
+        )));
+    }
+    let mut terms = [0f64; 4];
+    for (slot, t) in terms.iter_mut().zip(&report.terms) {
+        *slot = t.to_scalar::<f32>()? as f64;
+    }
+    let forward_seconds = started.elapsed().as_secs_f64();
+    let started = std::time::Instant::now();
+    let store = (scaled / accumulation as f64)?.backward()?;
+    let grads = params
+        .vars()
+        .iter()
+        // Detached: a gradient computed by backprop still references the step's graph, and
+        // summing or storing it would keep every step's graph alive.
+        .map(|(_, v)| match store.get(v.as_tensor()) {
+            Some(g) => Ok(g.detach()),
+            None => v.as_tensor().zeros_like(),
+        })
+        .collect::<candle_core::Result<_>>()?;
+    Ok(MicroStep {
+        grads,
+        total: report.total.to_scalar::<f32>()? as f64,
+        terms,
+        forward_seconds,
+        backward_seconds: started.elapsed().as_secs_f64(),
     })
 }
 
