@@ -97,15 +97,7 @@ pub fn run(args: TrainStepArgs) -> Result<()> {
         optimizer_seconds = Some(started.elapsed().as_secs_f64());
     }
     let peak = geoff3d_slrf::run::memory::peak_rss_bytes();
-    let cpu = std::fs::read_to_string("/proc/cpuinfo")
-        .ok()
-        .and_then(|c| {
-            c.lines()
-                .find(|l| l.starts_with("model name"))
-                .and_then(|l| l.split(':').nth(1))
-                .map(|s| s.trim().to_string())
-        })
-        .unwrap_or_else(|| "unknown CPU".into());
+    let cpu = crate::commands::bench_slrf::cpu_model();
     println!(
         "one stage-{} training micro-step of {} ({} parameters), {} views at {}×{}, {} on {} ({} threads)",
         args.stage,
