@@ -187,6 +187,47 @@ fn training_resumes_bit_for_bit_and_does_not_depend_on_threads() {
         .unwrap();
     assert!(!again.status.success());
     assert!(String::from_utf8_lossy(&again.stderr).contains("--resume"));
+    // A checkpoint that is not this network's weights is refused on resume, not half-used.
+    std::fs::copy(
+        shared().join("fixtures/model/pi3_tiny/weights.safetensors"),
+        split.join("checkpoint-last.safetensors"),
+    )
+    .unwrap();
+    let config = shared().join("fixtures/model/geoff3d_tiny/config.json");
+    let foreign = geoff3d()
+        .args(["train", "--stage", "1", "--data"])
+        .arg(&scene)
+        .arg("--model-config")
+        .arg(&config)
+        .arg("--out")
+        .arg(&split)
+        .args([
+            "--steps",
+            "3",
+            "--accumulation",
+            "2",
+            "--resolution",
+            "42",
+            "--max-views",
+            "3",
+        ])
+        .args([
+            "--images-per-batch",
+            "3",
+            "--lr",
+            "1e-4",
+            "--checkpoint-every",
+            "1",
+            "--resume",
+        ])
+        .output()
+        .unwrap();
+    assert!(!foreign.status.success());
+    assert!(
+        String::from_utf8_lossy(&foreign.stderr).contains("cannot resume"),
+        "{}",
+        String::from_utf8_lossy(&foreign.stderr)
+    );
 }
 
 #[test]

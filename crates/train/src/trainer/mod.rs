@@ -227,19 +227,35 @@ pub fn train(
     };
     let (mut params, from_constructor, mut adamw, start) = if resume {
         let saved = checkpoint::load(out, device)?;
-        let (params, _) = initial_params(&cfg, &Init::Checkpoint(saved.weights.clone()), device)?;
-        let vars: Vec<&candle_core::Var> = params.vars().iter().map(|(_, v)| v).collect();
-        let mut adamw = AdamW::new(&vars, AdamWSettings::default())?;
-        for (i, (name, _)) in params.vars().iter().enumerate() {
-            let (m, v) = saved.moments.get(name).ok_or_else(|| {
-                data_error(
-                    &out.join(checkpoint::OPTIMIZER_FILE),
-                    format!("no moments for {name}"),
-                )
-            })?;
-            adamw.moments[i] = (m.clone(), v.clone());
+        let (params, missing) =
+            initial_params(&cfg, &Init::Checkpoint(saved.weights.clone()), device)?;
+        // A resumed run continues its own weights: none may come from the constructor.
+        if let Some(first) = missing.first() {
+            return Err(data_error(
+                &saved.weights,
+                format!(
+                    "cannot resume: {} parameters missing or mis-shaped (first: {first})",
+                    missing.len()
+                ),
+            ));
         }
-        adamw.step = saved.state.adamw_step;
+        let moments = params
+            .vars()
+            .iter()
+            .map(|(name, _)| {
+                saved.moments.get(name).cloned().ok_or_else(|| {
+                    data_error(
+                        &out.join(checkpoint::OPTIMIZER_FILE),
+                        format!("no moments for {name}"),
+                    )
+                })
+            })
+            .collect::<Result<Vec<_>>>()?;
+        let adamw = AdamW {
+            settings: AdamWSettings::default(),
+            step: saved.state.adamw_step,
+            moments,
+        };
         (params, Vec::new(), adamw, saved.state.step)
     } else {
         let (params, missing) = initial_params(&cfg, &config.init, device)?;
