@@ -14,10 +14,13 @@
 #      f32 and bf16: median time and peak GPU memory;
 #   3. `geoff3d reconstruct` of a 300-view simulated block with the full-size GeoFF3D network
 #      (deterministic synthetic weights: the run exercises SLRF around a real network of the
-#      real size; its geometry is meaningless, its timings are not).
+#      real size; its geometry is meaningless, its timings are not);
+#   4. one stage-2 training micro-step of the full-size GeoFF3D (constructor initialisation,
+#      4 views at 518×392, gradient checkpointing, with the AdamW update), bf16 and f32: time
+#      of each part and peak GPU memory.
 #
 # Environment: GPU_CHECK_DEVICE (default cuda; `cpu` runs the same steps on the CPU build),
-# GPU_CHECK_STEPS (default parity,forward,reconstruct: a rerun can take fewer),
+# GPU_CHECK_STEPS (default parity,forward,reconstruct,train: a rerun can take fewer),
 # GEOFF3D_BIN and BENCH_MODEL_BIN (binaries to use instead of those packed in target/cuda-dist),
 # GPU_CHECK_WORK (scratch folder, default target/gpu-check). The table and the logs are
 # also written to $OUT when it is set.
@@ -27,7 +30,7 @@ cd "$(dirname "$0")/.."
 quick=0
 [ "${1:-}" = "--quick" ] && quick=1
 device="${GPU_CHECK_DEVICE:-cuda}"
-steps=",${GPU_CHECK_STEPS:-parity,forward,reconstruct},"
+steps=",${GPU_CHECK_STEPS:-parity,forward,reconstruct,train},"
 wanted() { [[ "$steps" == *",$1,"* ]]; }
 dist=target/cuda-dist
 work="${GPU_CHECK_WORK:-target/gpu-check}"
@@ -206,6 +209,23 @@ EOF
     else
         row "synth block $views views" "-" "-" "-" "$(verdict "$status" synth)"
     fi
+fi
+
+# --- 4. one training micro-step of the full-size GeoFF3D, stage 2 ---------------------------------
+if wanted train; then
+    train_config=geoff3d train_label="full size" train_size=(--views 4 --width 518 --height 392)
+    if [ "$quick" = 1 ]; then
+        train_config="$fixtures/geoff3d_tiny/config.json" train_label=tiny
+        train_size=(--views 2 --width 112 --height 84)
+    fi
+    for dtype in bf16 f32; do
+        note "stage-2 training step, GeoFF3D $train_label, $dtype, gradient checkpointing"
+        run "train.$dtype" "$geoff3d" bench train-step --model-config "$train_config" --stage 2 \
+            "${train_size[@]}" --device "$device" --dtype "$dtype" --gradient-checkpointing --with-optimizer
+        # "| part | seconds | …" rows of the benchmark's own table → "part s, …".
+        parts=$(grep -E '^\| (forward|backward|clip)' "$logs/train.$dtype" | awk -F'|' '{gsub(/^ +| +$/, "", $2); gsub(/ /, "", $3); printf "%s%s %s s", sep, $2, $3; sep=", "}')
+        row "train step stage 2, GeoFF3D $train_label, ${train_size[*]}, checkpointing" "$dtype" "wall ${secs} s" "$peak_gib" "$(verdict "$status" "train.$dtype"): ${parts:-"-"}"
+    done
 fi
 
 # --- the table ---------------------------------------------------------------------------------

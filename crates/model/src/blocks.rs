@@ -7,8 +7,10 @@ use crate::config::{HeadDecoderConfig, MetricDecoderConfig};
 use crate::error::Result;
 use crate::layers::{layer_norm, linear, LayerNorm, LayerScale, Linear, Mlp, LN_EPS, QK_NORM_EPS};
 use crate::params::Params;
+use crate::recompute::{run_block, RecomputedGrads};
 use crate::rope::Rope2d;
 use candle_core::{Module, Tensor};
+use std::sync::Arc;
 
 /// Pre-norm block: `x += ls1(attn(norm1(x)))`, `x += ls2(mlp(norm2(x)))`.
 pub struct RopeBlock {
@@ -101,9 +103,11 @@ impl RopeBlock {
 /// `projects` → frame-attention blocks → `linear_out`.
 pub struct HeadDecoder {
     projects: Linear,
-    blocks: Vec<RopeBlock>,
+    blocks: Vec<Arc<RopeBlock>>,
     linear_out: Linear,
     pub cfg: HeadDecoderConfig,
+    /// Set for training with gradient checkpointing of the blocks.
+    recompute: Option<RecomputedGrads>,
 }
 
 impl HeadDecoder {
@@ -111,13 +115,13 @@ impl HeadDecoder {
         let projects = linear(p, "projects", cfg.in_dim, cfg.dim)?;
         let mut blocks = Vec::with_capacity(cfg.depth);
         for i in 0..cfg.depth {
-            blocks.push(RopeBlock::load(
+            blocks.push(Arc::new(RopeBlock::load(
                 &mut p.pp("blocks").pp(i),
                 cfg.dim,
                 cfg.num_heads,
                 cfg.mlp_hidden,
                 false,
-            )?);
+            )?));
         }
         let linear_out = linear(p, "linear_out", cfg.dim, cfg.out_dim)?;
         Ok(Self {
@@ -125,14 +129,21 @@ impl HeadDecoder {
             blocks,
             linear_out,
             cfg: cfg.clone(),
+            recompute: None,
         })
+    }
+
+    /// Checkpoint every block from now on, their parameter gradients going to `sink`.
+    pub fn recompute_blocks(&mut self, sink: RecomputedGrads) {
+        self.recompute = Some(sink);
     }
 
     /// `x` (B·N, T, in_dim), per-view positions → (B·N, T, out_dim).
     pub fn forward(&self, x: &Tensor, rope: &Rope2d) -> Result<Tensor> {
         let mut h = self.projects.forward(x)?;
         for blk in &self.blocks {
-            h = blk.forward(&h, rope)?;
+            let (blk, rope) = (Arc::clone(blk), rope.clone());
+            h = run_block(self.recompute.as_ref(), &h, move |x| blk.forward(x, &rope))?;
         }
         Ok(self.linear_out.forward(&h)?)
     }

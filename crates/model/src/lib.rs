@@ -31,6 +31,7 @@ pub mod precision;
 pub mod predictor;
 pub mod preprocess;
 pub mod priors;
+pub mod recompute;
 pub mod resample;
 pub mod rope;
 pub mod runner;

@@ -11,12 +11,14 @@ use crate::pose_inject::PoseInjectBlock;
 use crate::priors::{
     mean_positive, normalize_pi3x_poses, ray_map, rotation_6d, world_normalization,
 };
+use crate::recompute::{run_block, RecomputedGrads};
 use crate::rope::{Positions, Rope2d};
 use crate::trace::Trace;
 use crate::vit::Vit;
 use candle_core::{DType, Device, Module, Tensor, D};
 use nalgebra::{Matrix3, Matrix4, Vector3};
 use std::collections::BTreeMap;
+use std::sync::Arc;
 
 /// Inputs of one forward pass, named as in the parity fixtures. Masks are per view, row-major
 /// over (B, N); a prior given without a mask is used on every view.
@@ -106,7 +108,7 @@ pub struct Network {
     image_mean: Tensor,
     image_std: Tensor,
     encoder: Vit,
-    decoder: Vec<RopeBlock>,
+    decoder: Vec<Arc<RopeBlock>>,
     depth_encoder: Option<Vit>,
     ray_embed: Option<PatchEmbed>,
     pose_inject: Vec<PoseInjectBlock>,
@@ -119,6 +121,8 @@ pub struct Network {
     metric_head: Option<Linear>,
     world_translation: Option<WorldMlp>,
     world_rotation: Option<WorldMlp>,
+    /// Set by [`Self::recompute_blocks`].
+    recompute: Option<RecomputedGrads>,
 }
 
 fn missing(what: &str) -> ModelError {
@@ -152,13 +156,13 @@ impl Network {
         let encoder = Vit::load(&mut p.pp("encoder"), &cfg.encoder, false)?;
         let mut decoder = Vec::with_capacity(cfg.decoder.depth);
         for i in 0..cfg.decoder.depth {
-            decoder.push(RopeBlock::load(
+            decoder.push(Arc::new(RopeBlock::load(
                 &mut p.pp("decoder").pp(i),
                 d,
                 cfg.decoder.num_heads,
                 cfg.decoder.mlp_hidden,
                 true,
-            )?);
+            )?));
         }
         let (mut depth_encoder, mut ray_embed) = (None, None);
         if conv {
@@ -266,7 +270,24 @@ impl Network {
             metric_head,
             world_translation,
             world_rotation,
+            recompute: None,
         })
+    }
+
+    /// Gradient checkpointing for training, as the reference's strategy "all": every block of
+    /// the encoders, of the decoder and of the point and confidence decoders keeps no
+    /// activations and is recomputed in the backward pass. The gradients of those blocks'
+    /// parameters go to `sink`, not to the graph's store: add them with
+    /// [`RecomputedGrads::take`]. Values and gradients are the plain network's, bit for bit
+    /// (the same operations in the same order; crates/train/tests/compute.rs).
+    pub fn recompute_blocks(&mut self, sink: &RecomputedGrads) {
+        self.encoder.recompute_blocks(sink.clone());
+        if let Some(e) = &mut self.depth_encoder {
+            e.recompute_blocks(sink.clone());
+        }
+        self.point_decoder.recompute_blocks(sink.clone());
+        self.conf_decoder.recompute_blocks(sink.clone());
+        self.recompute = Some(sink.clone());
     }
 
     pub fn variant(&self) -> Variant {
@@ -572,11 +593,15 @@ impl Network {
             .unwrap_or_default();
         let mut last_two: Vec<Tensor> = Vec::new();
         for (i, blk) in self.decoder.iter().enumerate() {
-            x = if i % 2 == 0 {
-                blk.forward(&x.reshape((bn, t, dim))?, &rope_frame)?
+            let (input, rope) = if i % 2 == 0 {
+                (x.reshape((bn, t, dim))?, rope_frame.clone())
             } else {
-                blk.forward(&x.reshape((b, n * t, dim))?, &rope_global)?
-            }
+                (x.reshape((b, n * t, dim))?, rope_global.clone())
+            };
+            let blk = Arc::clone(blk);
+            x = run_block(self.recompute.as_ref(), &input, move |x| {
+                blk.forward(x, &rope)
+            })?
             .reshape((b, n, t, dim))?;
             trace.put(format!("decoder.block_{i}"), || Ok(x.clone()))?;
             if let (Some(k), Some(poses)) = (inject_after.iter().position(|&a| a == i), &pi3x_poses)

@@ -70,6 +70,9 @@ impl Precision {
     pub(crate) fn round_on_cpu(self, t: &Tensor) -> candle_core::Result<Tensor> {
         match self {
             Self::F32 => Ok(t.clone()),
+            // A tensor in a training graph goes through candle's conversions (the same values):
+            // their gradient passes through, rounded to the format, as through autocast's casts.
+            Self::Bf16 if t.track_op() => t.to_dtype(DType::BF16)?.to_dtype(DType::F32),
             Self::Bf16 => crate::bf16_round::round_to_bf16(t),
             Self::F16 => t.to_dtype(DType::F16)?.to_dtype(DType::F32),
         }

@@ -5,6 +5,7 @@ use crate::error::Result;
 use candle_core::{Device, Tensor, D};
 
 /// cos/sin tables (T, F) for one axis: angle[t][k] = pos[t] · freq[k].
+#[derive(Clone)]
 pub struct AxisTable {
     pub cos: Tensor,
     pub sin: Tensor,
@@ -102,6 +103,7 @@ impl Positions {
 }
 
 /// RoPE2D (`base` 100) for one head dim and set of positions.
+#[derive(Clone)]
 pub struct Rope2d {
     y: AxisTable,
     x: AxisTable,

@@ -8,10 +8,11 @@ use crate::error::Result;
 use crate::layers::{layer_norm, linear, LayerNorm, LayerScale, Linear, Mlp, PatchEmbed, LN_EPS};
 use crate::params::Params;
 use crate::posembed::resize_grid;
+use crate::recompute::{run_block, RecomputedGrads};
 use crate::trace::Trace;
 use candle_core::{Module, Tensor};
 use std::collections::HashMap;
-use std::sync::Mutex;
+use std::sync::{Arc, Mutex};
 
 struct VitBlock {
     norm1: LayerNorm,
@@ -65,8 +66,10 @@ pub struct Vit {
     pos_embed: Tensor,
     register_tokens: Tensor,
     patch_embed: PatchEmbed,
-    blocks: Vec<VitBlock>,
+    blocks: Vec<Arc<VitBlock>>,
     norm: LayerNorm,
+    /// Set for training with gradient checkpointing of the blocks.
+    recompute: Option<RecomputedGrads>,
     /// Resized position embeddings per patch grid (h, w); the stored grid is constant.
     pos_cache: Mutex<HashMap<(usize, usize), Tensor>>,
 }
@@ -92,7 +95,7 @@ impl Vit {
         }
         let mut blocks = Vec::with_capacity(cfg.depth);
         for i in 0..cfg.depth {
-            blocks.push(VitBlock::load(&mut p.pp("blocks").pp(i), cfg)?);
+            blocks.push(Arc::new(VitBlock::load(&mut p.pp("blocks").pp(i), cfg)?));
         }
         let norm = layer_norm(p, "norm", d, LN_EPS)?;
         let patch_embed = match patch_embed {
@@ -108,7 +111,13 @@ impl Vit {
             blocks,
             norm,
             pos_cache: Mutex::new(HashMap::new()),
+            recompute: None,
         })
+    }
+
+    /// Checkpoint every block from now on, their parameter gradients going to `sink`.
+    pub fn recompute_blocks(&mut self, sink: RecomputedGrads) {
+        self.recompute = Some(sink);
     }
 
     /// cls position embedding + the grid resized to (h, w): (1, 1 + h·w, C).
@@ -173,7 +182,8 @@ impl Vit {
         )?;
         trace.put(format!("{name}.tokens_in"), || Ok(x.clone()))?;
         for (i, blk) in self.blocks.iter().enumerate() {
-            x = blk.forward(&x)?;
+            let blk = Arc::clone(blk);
+            x = run_block(self.recompute.as_ref(), &x, move |x| blk.forward(x))?;
             trace.put(format!("{name}.block_{i}"), || Ok(x.clone()))?;
         }
         let out = self

@@ -6,10 +6,11 @@
 use anyhow::{Context, Result};
 use clap::Args;
 use geoff3d_model::ModelConfig;
+use geoff3d_model::Precision;
 use geoff3d_train::criterion::Criterion;
 use geoff3d_train::optim::{clip_global_norm, AdamW, AdamWSettings, ParamGroups};
 use geoff3d_train::samples::{make_batch, SampleSettings, TrainingScene};
-use geoff3d_train::trainer::{initial_params, micro_step, Init};
+use geoff3d_train::trainer::{initial_params, micro_step, Compute, Init};
 use geoff3d_train::Stage;
 use std::time::Instant;
 
@@ -35,6 +36,32 @@ pub struct TrainStepArgs {
     /// cpu, or cuda when built with the `cuda` feature.
     #[arg(long, default_value = "cpu")]
     pub device: String,
+    /// Number format of the network's matrix products: f32, bf16 or f16 (autocast as the
+    /// reference: weights, normalisations and the criterion stay f32) [default: bf16 on
+    /// cuda, f32 on the cpu].
+    #[arg(long)]
+    pub dtype: Option<String>,
+    /// Recompute every encoder, decoder and point/confidence decoder block in the backward
+    /// pass instead of keeping its activations (the reference's gradient checkpointing): the
+    /// memory of one block's activations for about a third more arithmetic.
+    #[arg(long)]
+    pub gradient_checkpointing: bool,
+}
+
+/// The micro-step settings of `--dtype` and `--gradient-checkpointing`, for `train` and for
+/// this benchmark alike.
+pub fn compute_of(
+    dtype: Option<&str>,
+    gradient_checkpointing: bool,
+    device: &candle_core::Device,
+) -> Result<Compute> {
+    Ok(Compute {
+        dtype: match dtype {
+            Some(name) => name.parse::<Precision>()?,
+            None => Precision::default_for(device),
+        },
+        gradient_checkpointing,
+    })
 }
 
 fn gib(bytes: Option<u64>) -> String {
@@ -55,6 +82,7 @@ pub fn run(args: TrainStepArgs) -> Result<()> {
     let stage = Stage::from_number(args.stage).context("--stage must be 1 or 2")?;
     let cfg = ModelConfig::from_preset_or_file(&args.model_config)?;
     let device = geoff3d_model::device::device_from_name(&args.device)?;
+    let compute = compute_of(args.dtype.as_deref(), args.gradient_checkpointing, &device)?;
     let work = tempfile::tempdir()?;
     let mut options = geoff3d_synth::SynthOptions::new(geoff3d_synth::Preset::Block, 0);
     options.views = Some(args.views.max(8));
@@ -73,7 +101,7 @@ pub fn run(args: TrainStepArgs) -> Result<()> {
     let init_seconds = started.elapsed().as_secs_f64();
     let after_init = geoff3d_slrf::run::memory::peak_rss_bytes();
     let criterion = Criterion::for_stage(stage);
-    let step = micro_step(&cfg, &mut params, &criterion, &batch, 1, &device)?;
+    let step = micro_step(&cfg, &mut params, &criterion, &batch, 1, compute, &device)?;
     let after_backward = geoff3d_slrf::run::memory::peak_rss_bytes();
     let mut optimizer_seconds = None;
     if args.with_optimizer {
@@ -99,13 +127,19 @@ pub fn run(args: TrainStepArgs) -> Result<()> {
     let peak = geoff3d_slrf::run::memory::peak_rss_bytes();
     let cpu = crate::commands::bench_slrf::cpu_model();
     println!(
-        "one stage-{} training micro-step of {} ({} parameters), {} views at {}×{}, {} on {} ({} threads)",
+        "one stage-{} training micro-step of {} ({} parameters), {} views at {}×{}, {}{}, {} on {} ({} threads)",
         args.stage,
         cfg.model,
         params.value_count(),
         args.views,
         args.width,
         args.height,
+        compute.dtype,
+        if compute.gradient_checkpointing {
+            " with gradient checkpointing"
+        } else {
+            ""
+        },
         args.device,
         cpu,
         candle_core::utils::get_num_threads()

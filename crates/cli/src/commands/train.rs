@@ -49,9 +49,19 @@ pub struct TrainRunArgs {
     /// Continue the run in --out from its last checkpoint (same flags).
     #[arg(long)]
     pub resume: bool,
-    /// cpu, or cuda when built with the `cuda` feature (f32 for now).
+    /// cpu, or cuda when built with the `cuda` feature.
     #[arg(long, default_value = "cpu")]
     pub device: String,
+    /// Number format of the network's matrix products: f32, bf16 or f16 (autocast as the
+    /// reference: weights, normalisations and the criterion stay f32) [default: bf16 on
+    /// cuda, f32 on the cpu].
+    #[arg(long)]
+    pub dtype: Option<String>,
+    /// Recompute every encoder, decoder and point/confidence decoder block in the backward
+    /// pass instead of keeping its activations (the reference's gradient checkpointing): the
+    /// memory of one block's activations for about a third more arithmetic.
+    #[arg(long)]
+    pub gradient_checkpointing: bool,
     /// Seed of every random choice (batches, augmentation, priors, initialisation).
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
@@ -167,6 +177,11 @@ fn run_training(args: TrainRunArgs) -> anyhow::Result<()> {
         config.images_per_batch = i;
     }
     let device = geoff3d_model::device::device_from_name(&args.device)?;
+    config.compute = crate::commands::bench_train::compute_of(
+        args.dtype.as_deref(),
+        args.gradient_checkpointing,
+        &device,
+    )?;
     let mut progress = StepProgress {
         stage: ProgressStage::new("train", "steps", config.steps),
         first: None,

@@ -15,6 +15,8 @@ use crate::samples::{make_batch, SampleSettings, TrainingScene};
 use crate::Stage;
 use candle_core::{Device, Tensor};
 use geoff3d_model::params::{CheckpointSource, Params, TrainableParams, WeightFile};
+use geoff3d_model::precision::Precision;
+use geoff3d_model::recompute::RecomputedGrads;
 use geoff3d_model::{ModelConfig, Network, Trace, Variant};
 use log::StepLog;
 use serde::{Deserialize, Serialize};
@@ -61,6 +63,21 @@ pub struct TrainConfig {
     /// pretrained Pi3X and would all but freeze a network trained from scratch).
     #[serde(default)]
     pub uniform_lr: bool,
+    /// How each micro-step computes (number format, gradient checkpointing).
+    #[serde(default)]
+    pub compute: Compute,
+}
+
+/// How a micro-step computes, without changing what: the number format of the network's
+/// matrix products (the reference trains under bf16 autocast on CUDA; the criterion always
+/// runs in f32) and gradient checkpointing of the transformer blocks (less memory, about a
+/// third more arithmetic, the same values bit for bit).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Compute {
+    #[serde(default)]
+    pub dtype: Precision,
+    #[serde(default)]
+    pub gradient_checkpointing: bool,
 }
 
 impl TrainConfig {
@@ -96,6 +113,7 @@ impl TrainConfig {
             images_per_batch: sample.images_per_batch,
             checkpoint_every: 50,
             uniform_lr: false,
+            compute: Compute::default(),
         })
     }
 
@@ -297,6 +315,7 @@ pub fn train(
                 &criterion,
                 &batch,
                 config.accumulation,
+                config.compute,
                 device,
             )
             .map_err(|e| match e {
@@ -393,10 +412,21 @@ pub fn micro_step(
     criterion: &Criterion,
     batch: &crate::samples::Batch,
     accumulation: usize,
+    compute: Compute,
     device: &Device,
 ) -> Result<MicroStep> {
     let started = std::time::Instant::now();
-    let net = Network::load(cfg, &mut Params::new(params), device)?;
+    let recomputed = compute
+        .gradient_checkpointing
+        .then(|| RecomputedGrads::for_params(params.vars().iter().map(|(_, v)| v.as_tensor())));
+    let mut net = Network::load(
+        cfg,
+        &mut Params::with_precision(params, compute.dtype),
+        device,
+    )?;
+    if let Some(sink) = &recomputed {
+        net.recompute_blocks(sink);
+    }
     let out = net.forward(&batch.inputs, &mut Trace::off())?;
     let take = |k: &str| {
         out.get(k)
@@ -427,10 +457,16 @@ pub fn micro_step(
         .vars()
         .iter()
         // Detached: a gradient computed by backprop still references the step's graph, and
-        // summing or storing it would keep every step's graph alive.
-        .map(|(_, v)| match store.get(v.as_tensor()) {
-            Some(g) => Ok(g.detach()),
-            None => v.as_tensor().zeros_like(),
+        // summing or storing it would keep every step's graph alive. Checkpointed blocks' own
+        // parameters have theirs from the recomputation.
+        .map(|(_, v)| {
+            let v = v.as_tensor();
+            let from_graph = store.get(v).map(Tensor::detach);
+            match (from_graph, recomputed.as_ref().and_then(|r| r.take(v))) {
+                (Some(g), Some(r)) => g + r,
+                (Some(g), None) | (None, Some(g)) => Ok(g),
+                (None, None) => v.zeros_like(),
+            }
         })
         .collect::<candle_core::Result<_>>()?;
     Ok(MicroStep {
