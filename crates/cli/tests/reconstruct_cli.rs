@@ -299,6 +299,53 @@ fn the_ground_plane_baseline_reconstructs_from_priors_alone() {
 }
 
 #[test]
+fn prior_noise_can_be_scaled_and_rotation_priors_dropped() {
+    let dir = tempfile::tempdir().unwrap();
+    let scene = dir.path().join("scene");
+    synth(&scene, 20, 64, 48);
+    let out = dir.path().join("o");
+    ok(&reconstruct(
+        &scene,
+        &out,
+        &["--perturb-scale", "2", "--no-rotation-priors"],
+    ));
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
+    let find = |key: &str| {
+        report
+            .get(key)
+            .or_else(|| report.get("extra").and_then(|e| e.get(key)))
+            .unwrap_or_else(|| panic!("no {key} in {report}"))
+            .clone()
+    };
+    let perturbation = find("perturbation");
+    assert_eq!(perturbation["settings"]["yaw_clip_deg"], 6.0);
+    assert_eq!(perturbation["settings"]["horizontal_sigma_m"], 1.0);
+    assert_eq!(find("rotation_priors_dropped")["views"], 20);
+    let stderr = |o: &Output| String::from_utf8_lossy(&o.stderr).to_string();
+    let zero = reconstruct(&scene, &dir.path().join("z"), &["--perturb-scale", "0"]);
+    assert!(
+        !zero.status.success() && stderr(&zero).contains("not a factor above zero"),
+        "{}",
+        stderr(&zero)
+    );
+    // The scale of a perturbation that is not asked for is a mistake, not a no-op.
+    let alone = geoff3d()
+        .arg("reconstruct")
+        .arg(&scene)
+        .arg("--out")
+        .arg(dir.path().join("a"))
+        .args(["--perturb-scale", "2"])
+        .output()
+        .unwrap();
+    assert!(
+        !alone.status.success() && stderr(&alone).contains("--perturb"),
+        "{}",
+        stderr(&alone)
+    );
+}
+
+#[test]
 fn flags_are_validated_with_messages_that_say_what_is_expected() {
     let dir = tempfile::tempdir().unwrap();
     let scene = dir.path().join("scene");

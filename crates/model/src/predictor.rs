@@ -17,9 +17,6 @@ use geoff3d_core::predictor::{
 use geoff3d_core::{Mat3, Mat4, Pinhole, Se3};
 use std::path::Path;
 
-/// Views per call (the SLRF chunk bound M).
-pub const DEFAULT_MAX_VIEWS: usize = 30;
-
 /// A loaded network answering SLRF chunks.
 pub struct NetworkPredictor {
     net: Network,
@@ -293,13 +290,16 @@ impl Predictor for NetworkPredictor {
 
 /// Load a predictor: `config` defaults to the full preset of `variant`; `device` is `cpu` or
 /// `cuda` (with the `cuda` feature); `precision` defaults to the device's
-/// ([`Precision::default_for`]: f32 on the CPU, bf16 on CUDA).
+/// ([`Precision::default_for`]: f32 on the CPU, bf16 on CUDA). `max_views` is the run's chunk
+/// bound M: the networks take any number of views, and a larger chunk than the run planned
+/// is a mistake to report, not to run (its memory grows with the views).
 pub fn load_predictor(
     variant: Variant,
     weights_path: &Path,
     config: Option<ModelConfig>,
     device: &str,
     precision: Option<Precision>,
+    max_views: usize,
 ) -> Result<Box<dyn Predictor>> {
     let cfg = match config {
         Some(c) => c,
@@ -320,5 +320,5 @@ pub fn load_predictor(
     let device: Device = crate::device::device_from_name(device)?;
     let precision = precision.unwrap_or_else(|| Precision::default_for(&device));
     let (net, _) = load_network_in(&cfg, weights_path, &device, precision)?;
-    Ok(Box::new(NetworkPredictor::new(net, DEFAULT_MAX_VIEWS)))
+    Ok(Box::new(NetworkPredictor::new(net, max_views)))
 }

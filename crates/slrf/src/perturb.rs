@@ -42,6 +42,31 @@ impl Default for PerturbSettings {
     }
 }
 
+impl PerturbSettings {
+    /// Every σ and every clip multiplied by `factor` (the prior-robustness study's 2× noise).
+    pub fn scaled(self, factor: f64) -> Self {
+        PerturbSettings {
+            horizontal_sigma_m: self.horizontal_sigma_m * factor,
+            horizontal_clip_m: self.horizontal_clip_m * factor,
+            vertical_sigma_m: self.vertical_sigma_m * factor,
+            vertical_clip_m: self.vertical_clip_m * factor,
+            yaw_sigma_deg: self.yaw_sigma_deg * factor,
+            yaw_clip_deg: self.yaw_clip_deg * factor,
+        }
+    }
+}
+
+/// Removes the rotation prior of every view (a survey flown without usable IMU attitudes):
+/// the planner then assumes nadir cameras of unknown heading and the predictor receives
+/// translation priors only. Returns how many views had one.
+pub fn drop_rotation_priors(scene: &mut Scene) -> usize {
+    scene
+        .views
+        .iter_mut()
+        .filter_map(|v| v.rotation_prior.take())
+        .count()
+}
+
 /// What the perturbation did (for the report).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct PerturbSummary {
@@ -134,6 +159,38 @@ mod tests {
                 .map(|v| v.translation_prior)
                 .collect::<Vec<_>>()
         );
+    }
+
+    #[test]
+    fn doubled_noise_is_the_same_draws_twice_as_large() {
+        let base = grid_scene(50, 100.0);
+        let (mut a, mut b) = (base.clone(), base.clone());
+        let once = PerturbSettings::default();
+        perturb_priors(&mut a, PerturbMode::Paper, &once, 3);
+        let sum = perturb_priors(&mut b, PerturbMode::Paper, &once.scaled(2.0), 3);
+        assert_eq!(sum.settings.yaw_clip_deg, 6.0);
+        for ((p, q), o) in a.views.iter().zip(&b.views).zip(&base.views) {
+            let da = p.translation_prior.unwrap() - o.translation_prior.unwrap();
+            let db = q.translation_prior.unwrap() - o.translation_prior.unwrap();
+            assert!((db - 2.0 * da).norm() < 1e-9, "{da:?} {db:?}");
+        }
+    }
+
+    #[test]
+    fn dropping_rotation_priors_keeps_the_translations() {
+        let mut scene = grid_scene(20, 100.0);
+        let before: Vec<_> = scene.views.iter().map(|v| v.translation_prior).collect();
+        let had = scene
+            .views
+            .iter()
+            .filter(|v| v.rotation_prior.is_some())
+            .count();
+        assert!(had > 0);
+        assert_eq!(drop_rotation_priors(&mut scene), had);
+        assert!(scene.views.iter().all(|v| v.rotation_prior.is_none()));
+        let after: Vec<_> = scene.views.iter().map(|v| v.translation_prior).collect();
+        assert_eq!(before, after);
+        assert_eq!(drop_rotation_priors(&mut scene), 0);
     }
 
     #[test]

@@ -13,6 +13,13 @@ pub enum BenchCommand {
     /// The whole pipeline on large simulated surveys: time per stage and peak RSS, for one or
     /// several sizes (with the growth per view).
     Scale(crate::commands::bench_scale::ScaleArgs),
+    /// Pose-prior robustness (the paper's study): default prior noise, 2× noise and
+    /// translation priors only, per predictor (default: the small trained GeoFF3D and the
+    /// simulated predictor), on simulated block and corridor scenes.
+    Priors(crate::commands::bench_priors::PriorsArgs),
+    /// Chunk-size sensitivity (the paper's study): M = 20, 30, 40 views per chunk; accuracy,
+    /// predictor time per chunk and its memory peak.
+    ChunkSize(crate::commands::bench_chunk_size::ChunkSizeArgs),
     /// One training micro-step of a GeoFF3D config (default: full size, 2 views at 224×168):
     /// time and peak memory of forward, backward and the optimiser update.
     TrainStep(crate::commands::bench_train::TrainStepArgs),
@@ -66,6 +73,8 @@ pub fn run(cmd: BenchCommand) -> Result<()> {
         BenchCommand::Scale(a) => crate::commands::bench_scale::scale(a),
         BenchCommand::Fuzz(a) => crate::commands::bench_fuzz::fuzz(a),
         BenchCommand::Maps(a) => crate::commands::bench_maps::run(a),
+        BenchCommand::Priors(a) => crate::commands::bench_priors::run(a),
+        BenchCommand::ChunkSize(a) => crate::commands::bench_chunk_size::run(a),
         BenchCommand::TrainStep(a) => crate::commands::bench_train::run(a),
         BenchCommand::Plan {
             views,

@@ -162,7 +162,7 @@ pub(crate) fn work_dir(arg: &Option<PathBuf>) -> Result<(PathBuf, Option<tempfil
     }
 }
 
-fn cell(values: &[f64]) -> String {
+pub(crate) fn cell(values: &[f64]) -> String {
     let finite: Vec<f64> = values.iter().copied().filter(|v| v.is_finite()).collect();
     match mean(&finite) {
         None => "—".into(),

@@ -12,6 +12,7 @@ use crate::commands::plan::{
     PlanOptions,
 };
 use crate::commands::reconstruct::{reconstruct_scene, summary, PerturbArg, RunOptions};
+use crate::commands::small_network;
 use crate::commands::synth::generate_with_progress;
 use anyhow::{bail, Context, Result};
 use clap::Args;
@@ -27,13 +28,6 @@ use std::time::Instant;
 
 /// Marker file: a directory holding it was written by `geoff3d demo` and may be replaced.
 const MARKER: &str = "geoff3d-demo.txt";
-
-/// The small GeoFF3D trained by this project (`models/geoff3d-small/README.md`), embedded so
-/// the demo needs no download.
-const SMALL_WEIGHTS: &[u8] = include_bytes!("../../../../models/geoff3d-small/weights.safetensors");
-const SMALL_CONFIG: &str = include_str!("../../../../models/geoff3d-small/config.json");
-/// Its training resolution (long side), which it is run at.
-const SMALL_SIDE: u32 = 112;
 
 #[derive(Args, Debug)]
 pub struct DemoArgs {
@@ -214,24 +208,11 @@ fn trained_small_row(
     plan_opts: &PlanOptions,
     simulated: &geoff3d_eval::Report,
 ) -> Result<()> {
-    let net_dir = args.out.join("network");
-    std::fs::create_dir_all(&net_dir)
-        .with_context(|| format!("cannot create {}", net_dir.display()))?;
-    let weights = net_dir.join("weights.safetensors");
-    let config = net_dir.join("config.json");
-    std::fs::write(&weights, SMALL_WEIGHTS)
-        .with_context(|| format!("cannot write {}", weights.display()))?;
-    std::fs::write(&config, SMALL_CONFIG)
-        .with_context(|| format!("cannot write {}", config.display()))?;
     let rec = args.out.join("reconstruction-trained-small");
     let run_opts = RunOptions {
-        predictor: "geoff3d".into(),
-        weights: Some(weights),
-        model_config: Some(config.display().to_string()),
-        max_side: SMALL_SIDE,
         seed: args.seed,
         perturb: Some(PerturbArg::Paper),
-        ..flag_defaults()
+        ..small_network::run_options(&args.out.join("network"))?
     };
     let started = Instant::now();
     reconstruct_scene(scene_dir, &rec, plan_opts, &run_opts, OutputMode::Force)?;
@@ -242,7 +223,8 @@ fn trained_small_row(
     let metrics = evaluate(run_input(&rec, scene_dir, &opts)?, &opts)?;
     write_metrics(&metrics, &rec.join("metrics.json"))?;
     println!(
-        "4/5 the same survey with the small GeoFF3D trained by this project (a real network, {SMALL_SIDE} px, {:.1} s) → {}",
+        "4/5 the same survey with the small GeoFF3D trained by this project (a real network, {} px, {:.1} s) → {}",
+        small_network::SIDE,
         started.elapsed().as_secs_f64(),
         rec.display()
     );

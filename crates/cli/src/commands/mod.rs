@@ -1,10 +1,13 @@
 //! One module per subcommand.
 
 pub mod bench;
+pub mod bench_chunk_size;
 pub mod bench_fuzz;
 pub mod bench_maps;
+pub mod bench_priors;
 pub mod bench_scale;
 pub mod bench_slrf;
+pub mod bench_study;
 pub mod bench_train;
 pub mod demo;
 pub mod eval;
@@ -12,6 +15,7 @@ pub mod export;
 mod fuzz_mutate;
 pub mod plan;
 pub mod reconstruct;
+pub mod small_network;
 pub mod stages;
 pub mod synth;
 pub mod train;

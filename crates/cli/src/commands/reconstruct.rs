@@ -12,7 +12,7 @@ use geoff3d_core::predictor::Predictor;
 use geoff3d_io::Scene;
 use geoff3d_slrf::align::estimate::Estimator;
 use geoff3d_slrf::fuse::VoxelKeep;
-use geoff3d_slrf::perturb::{perturb_priors, PerturbMode, PerturbSettings};
+use geoff3d_slrf::perturb::{drop_rotation_priors, perturb_priors, PerturbMode, PerturbSettings};
 use geoff3d_slrf::run::levels::PropagationOrder;
 use geoff3d_slrf::run::report::RunReport;
 use geoff3d_slrf::run::{reconstruct, AlignChoice, OutputMode, Progress, RunRequest, RunSettings};
@@ -102,6 +102,13 @@ pub struct RunOptions {
     /// Perturb the priors (benchmarks whose priors are exact).
     #[arg(long, value_enum)]
     pub perturb: Option<PerturbArg>,
+    /// Multiply every σ and clip of --perturb by this factor (the prior-robustness study).
+    #[arg(long, default_value_t = 1.0, requires = "perturb", value_parser = positive_factor)]
+    pub perturb_scale: f64,
+    /// Use no rotation priors (as for a survey without usable IMU attitudes): the planner
+    /// assumes nadir cameras of unknown heading, the network receives translation priors only.
+    #[arg(long)]
+    pub no_rotation_priors: bool,
     /// Voxel edge of the fusion in metres, or `auto` (2× the median ground sampling distance
     /// of the working resolution, so the cloud's density follows the imagery).
     #[arg(long, default_value = "auto")]
@@ -190,8 +197,8 @@ impl RunOptions {
         Ok(s)
     }
 
-    /// Build the predictor named by `--predictor`.
-    pub fn predictor(&self, scene: &Scene) -> Result<Box<dyn Predictor>> {
+    /// Build the predictor named by `--predictor`, for chunks of at most `max_views` views.
+    pub fn predictor(&self, scene: &Scene, max_views: usize) -> Result<Box<dyn Predictor>> {
         let (name, arg) = match self.predictor.split_once(':') {
             Some((n, a)) => (n, Some(a)),
             None => (self.predictor.as_str(), None),
@@ -249,6 +256,7 @@ impl RunOptions {
                     config,
                     &self.device,
                     self.dtype,
+                    max_views,
                 )
                 .map_err(
                     |e| {
@@ -314,10 +322,18 @@ pub fn prepare_run(
             PerturbArg::Paper => PerturbMode::Paper,
             PerturbArg::PaperReference => PerturbMode::PaperReference,
         };
-        let summary = perturb_priors(&mut scene, mode, &PerturbSettings::default(), settings.seed);
+        let noise = PerturbSettings::default().scaled(run.perturb_scale);
+        let summary = perturb_priors(&mut scene, mode, &noise, settings.seed);
         extra.insert("perturbation".into(), serde_json::to_value(summary)?);
     }
-    let predictor = run.predictor(&scene)?;
+    if run.no_rotation_priors {
+        let dropped = drop_rotation_priors(&mut scene);
+        extra.insert(
+            "rotation_priors_dropped".into(),
+            serde_json::json!({ "views": dropped }),
+        );
+    }
+    let predictor = run.predictor(&scene, plan_opts.max_views)?;
     if predictor.capabilities().needs_images {
         exclude_undecodable_with_progress(&mut scene);
     }
@@ -546,6 +562,14 @@ pub fn run(args: ReconstructArgs) -> Result<()> {
     let report = reconstruct_scene(&args.scene, &args.out, &args.plan, &args.run, mode)?;
     print!("{}", summary(&report, &args.out));
     Ok(())
+}
+
+/// `--perturb-scale`: a finite factor above zero.
+fn positive_factor(s: &str) -> Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(v) if v.is_finite() && v > 0.0 => Ok(v),
+        _ => Err(format!("{s:?} is not a factor above zero")),
+    }
 }
 
 /// `--dtype`: f32, bf16 or f16.

@@ -168,7 +168,10 @@ fn load(run_dir: &Path) -> Result<Staged> {
         .with_context(|| format!("{}: the recorded flags", dir.join(ARGS_FILE).display()))?;
     let scene: geoff3d_io::Scene = read_json(&dir.join(SCENE_FILE))?;
     let plan = read_json(&dir.join(PLAN_FILE))?;
-    let predictor = replay.args.run.predictor(&scene)?;
+    let predictor = replay
+        .args
+        .run
+        .predictor(&scene, replay.args.plan.max_views)?;
     let mut settings = replay.args.run.settings()?;
     settings.propagation_order = PropagationOrder::Level;
     let extra = serde_json::from_value(recorded["extra"].clone()).unwrap_or_default();
