@@ -2,6 +2,7 @@
 //! the helpers the scale benchmark (`bench_scale`) shares. They print markdown tables; every
 //! number is measured in the run that prints it.
 
+use crate::commands::bench_report::{finish, table};
 use crate::commands::eval::run_input;
 use crate::commands::flag_defaults;
 use crate::commands::plan::{PipelineArg, PlanOptions};
@@ -11,7 +12,6 @@ use crate::commands::reconstruct::{
 use crate::commands::synth::generate_with_progress;
 use anyhow::{bail, Context, Result};
 use clap::Args;
-use geoff3d_core::stats::mean;
 use geoff3d_eval::evaluate::{evaluate, EvalOptions};
 use geoff3d_slrf::run::OutputMode;
 use geoff3d_synth::{Preset, SynthOptions};
@@ -162,22 +162,6 @@ pub(crate) fn work_dir(arg: &Option<PathBuf>) -> Result<(PathBuf, Option<tempfil
     }
 }
 
-pub(crate) fn cell(values: &[f64]) -> String {
-    let finite: Vec<f64> = values.iter().copied().filter(|v| v.is_finite()).collect();
-    match mean(&finite) {
-        None => "—".into(),
-        Some(m) => {
-            let sd = if finite.len() > 1 {
-                (finite.iter().map(|v| (v - m).powi(2)).sum::<f64>() / (finite.len() - 1) as f64)
-                    .sqrt()
-            } else {
-                0.0
-            };
-            format!("{m:.3} ± {sd:.3}")
-        }
-    }
-}
-
 pub fn ablation(args: AblationArgs) -> Result<()> {
     if args.seeds.len() < 3 {
         bail!(
@@ -248,34 +232,18 @@ pub fn ablation(args: AblationArgs) -> Result<()> {
             args.width,
             args.height
         ));
-        text.push_str("| variant |");
-        for (_, label) in METRICS {
-            text.push_str(&format!(" {label} |"));
-        }
-        text.push_str("\n|---|");
-        text.push_str(&"---:|".repeat(METRICS.len()));
-        text.push('\n');
-        for (vi, (v, per_metric)) in VARIANTS.iter().zip(&results).enumerate() {
-            if !selected(vi) {
-                continue;
-            }
-            text.push_str(&format!("| {} |", v.name));
-            for values in per_metric {
-                text.push_str(&format!(" {} |", cell(values)));
-            }
-            text.push('\n');
-        }
+        let columns: Vec<&str> = METRICS.iter().map(|(_, label)| *label).collect();
+        let rows: Vec<(String, Vec<Vec<f64>>)> = VARIANTS
+            .iter()
+            .zip(results)
+            .enumerate()
+            .filter(|(vi, _)| selected(*vi))
+            .map(|(_, (v, per_metric))| (v.name.to_string(), per_metric))
+            .collect();
+        text.push_str(&table("variant", &columns, &rows));
         text.push('\n');
     }
-    text.push_str(&format!(
-        "total time {:.0} s\n",
-        started.elapsed().as_secs_f64()
-    ));
-    print!("{text}");
-    if let Some(out) = &args.out {
-        std::fs::write(out, &text).with_context(|| format!("writing {}", out.display()))?;
-    }
-    Ok(())
+    finish(text, started, &args.out)
 }
 
 /// The CPU's model name (Linux /proc/cpuinfo), for benchmark tables: timings from different

@@ -2,7 +2,8 @@
 //! they compare, one reconstruction of a simulated scene scored against its ground truth with
 //! the predictor's cost per chunk measured, and the mean ± sd tables.
 
-use crate::commands::bench_slrf::{cell, cpu_model, synth_scene, work_dir};
+use crate::commands::bench_report::{finish, table};
+use crate::commands::bench_slrf::{cpu_model, synth_scene, work_dir};
 use crate::commands::eval::run_input;
 use crate::commands::flag_defaults;
 use crate::commands::plan::PlanOptions;
@@ -274,58 +275,15 @@ pub fn run_study(
             study.width,
             study.height
         ));
-        text.push_str(&table(columns, &rows));
+        text.push_str(&table("predictor, setting", columns, &rows));
         text.push('\n');
     }
-    text.push_str(&format!(
-        "total time {:.0} s\n",
-        started.elapsed().as_secs_f64()
-    ));
-    print!("{text}");
-    if let Some(out) = &study.out {
-        std::fs::write(out, &text).with_context(|| format!("writing {}", out.display()))?;
-    }
-    Ok(())
-}
-
-/// A markdown table: one row per label, one `mean ± sd` column per metric (values over seeds;
-/// NaN where a run did not give the metric).
-pub fn table(columns: &[&str], rows: &[(String, Vec<Vec<f64>>)]) -> String {
-    let mut text = String::from("| |");
-    for c in columns {
-        text.push_str(&format!(" {c} |"));
-    }
-    text.push_str("\n|---|");
-    text.push_str(&"---:|".repeat(columns.len()));
-    text.push('\n');
-    for (label, per_column) in rows {
-        text.push_str(&format!("| {label} |"));
-        for values in per_column {
-            text.push_str(&format!(" {} |", cell(values)));
-        }
-        text.push('\n');
-    }
-    text
+    finish(text, started, &study.out)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn the_table_has_a_cell_per_metric_and_row() {
-        let t = table(
-            &["CD (m)", "ATE (m)"],
-            &[(
-                "a".into(),
-                vec![vec![1.0, 2.0, 3.0], vec![f64::NAN, 4.0, 4.0]],
-            )],
-        );
-        assert_eq!(
-            t,
-            "| | CD (m) | ATE (m) |\n|---|---:|---:|\n| a | 2.000 ± 1.000 | 4.000 ± 0.000 |\n"
-        );
-    }
 
     #[test]
     fn a_network_without_weights_is_refused() {

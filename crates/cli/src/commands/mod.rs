@@ -5,6 +5,7 @@ pub mod bench_chunk_size;
 pub mod bench_fuzz;
 pub mod bench_maps;
 pub mod bench_priors;
+pub mod bench_report;
 pub mod bench_scale;
 pub mod bench_slrf;
 pub mod bench_study;
