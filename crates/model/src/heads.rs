@@ -8,8 +8,10 @@ use crate::layers::{
     conv2d, group_norm, linear, Conv2d, Conv3x3, ConvTranspose2x2, GroupNorm, Linear,
 };
 use crate::params::Params;
+use crate::recompute::{run_block, RecomputedGrads};
 use crate::trace::Trace;
 use candle_core::{Device, Module, Tensor};
+use std::sync::Arc;
 
 /// `proj` Linear(C → out·p²) per patch, then pixel shuffle to (B, H, W, out).
 pub struct LinearPts3d {
@@ -98,14 +100,29 @@ impl ResidualConvBlock {
 struct UpsampleStage {
     up: ConvTranspose2x2,
     conv: Conv3x3,
-    res: Vec<ResidualConvBlock>,
+    res: Vec<Arc<ResidualConvBlock>>,
+}
+
+/// An output branch at the image's resolution: conv3×3 → ReLU → conv1×1.
+struct OutputBranch {
+    conv: Conv3x3,
+    project: Conv2d,
+}
+
+impl OutputBranch {
+    fn forward(&self, x: &Tensor) -> Result<Tensor> {
+        let y = self.conv.forward_replicate(x)?.relu()?;
+        Ok(self.project.forward(&y)?)
+    }
 }
 
 /// The conv head: three ×2 upsampling stages with uv channels, bilinear resize to the image,
 /// then one output branch per output group.
 pub struct ConvHead {
     stages: Vec<UpsampleStage>,
-    outputs: Vec<(Conv3x3, Conv2d)>,
+    outputs: Vec<Arc<OutputBranch>>,
+    /// Set by [`Self::recompute_blocks`].
+    recompute: Option<RecomputedGrads>,
 }
 
 impl ConvHead {
@@ -125,7 +142,7 @@ impl ConvHead {
             let conv = Conv3x3::load(&mut first, "1", cout, cout)?;
             let mut res = Vec::new();
             for r in 0..cfg.num_res_blocks {
-                res.push(ResidualConvBlock::load(&mut st.pp(r + 1), cout)?);
+                res.push(Arc::new(ResidualConvBlock::load(&mut st.pp(r + 1), cout)?));
             }
             stages.push(UpsampleStage { up, conv, res });
             cin = cout;
@@ -133,11 +150,23 @@ impl ConvHead {
         let mut outputs = Vec::new();
         for (k, &d) in dim_out.iter().enumerate() {
             let mut o = s.pp("output_block").into_pp(k);
-            let c0 = Conv3x3::load(&mut o, "0", cin + 2, cfg.last_conv_channels)?;
-            let c2 = conv2d(&mut o, "2", cfg.last_conv_channels, d, 1, 1)?;
-            outputs.push((c0, c2));
+            let conv = Conv3x3::load(&mut o, "0", cin + 2, cfg.last_conv_channels)?;
+            let project = conv2d(&mut o, "2", cfg.last_conv_channels, d, 1, 1)?;
+            outputs.push(Arc::new(OutputBranch { conv, project }));
         }
-        Ok(Self { stages, outputs })
+        Ok(Self {
+            stages,
+            outputs,
+            recompute: None,
+        })
+    }
+
+    /// Gradient checkpointing of the residual blocks and the output branches (training):
+    /// they run at 2×–16× the token resolution, and each 3×3 convolution's differentiable path
+    /// keeps its shifted copies and column matrix for the backward pass, so they held most of
+    /// a checkpointed step's activations. See [`crate::Network::recompute_blocks`].
+    pub fn recompute_blocks(&mut self, sink: RecomputedGrads) {
+        self.recompute = Some(sink);
     }
 
     /// `tokens` (B·N, h·w, C) for an image of H×W → one (B·N, d_k, H, W) map per output group.
@@ -177,15 +206,18 @@ impl ConvHead {
                 trace.put(format!("{name}.stage_{i}.upsampler"), || to_views(&x))?;
             }
             for r in &st.res {
-                x = r.forward(&x)?;
+                let r = Arc::clone(r);
+                x = run_block(self.recompute.as_ref(), &x, move |x| r.forward(x))?;
             }
             trace.put(format!("{name}.stage_{i}.out"), || to_views(&x))?;
         }
         let x = with_uv(&crate::resample::upsample_bilinear(&x, hh, ww)?)?;
         let mut outs = Vec::with_capacity(self.outputs.len());
-        for (c0, c2) in &self.outputs {
-            let y = c0.forward_replicate(&x)?.relu()?;
-            outs.push(c2.forward(&y)?);
+        for branch in &self.outputs {
+            let branch = Arc::clone(branch);
+            outs.push(run_block(self.recompute.as_ref(), &x, move |x| {
+                branch.forward(x)
+            })?);
         }
         Ok(outs)
     }

@@ -276,10 +276,14 @@ impl Network {
 
     /// Gradient checkpointing for training, as the reference's strategy "all": every block of
     /// the encoders, of the decoder and of the point and confidence decoders keeps no
-    /// activations and is recomputed in the backward pass. The gradients of those blocks'
-    /// parameters go to `sink`, not to the graph's store: add them with
-    /// [`RecomputedGrads::take`]. Values and gradients are the plain network's, bit for bit
-    /// (the same operations in the same order; crates/train/tests/compute.rs).
+    /// activations and is recomputed in the backward pass; so do the conv heads' residual
+    /// blocks and output branches (beyond the reference, which keeps theirs: here they held
+    /// most of the remaining activations, see [`ConvHead::recompute_blocks`]). The gradients
+    /// of those blocks' parameters go to `sink`, not to the graph's store: add them with
+    /// [`RecomputedGrads::take`]. The values are the plain network's bit for bit (the same
+    /// operations in the same order), the gradients to a few f32 roundings: where three or
+    /// more contributions are summed into one gradient, candle's backward pass visits them in
+    /// an order that follows the graph around the block (crates/train/tests/compute.rs).
     pub fn recompute_blocks(&mut self, sink: &RecomputedGrads) {
         self.encoder.recompute_blocks(sink.clone());
         if let Some(e) = &mut self.depth_encoder {
@@ -287,6 +291,10 @@ impl Network {
         }
         self.point_decoder.recompute_blocks(sink.clone());
         self.conf_decoder.recompute_blocks(sink.clone());
+        if let PointHeads::Conv { point, conf } = &mut self.heads {
+            point.recompute_blocks(sink.clone());
+            conf.recompute_blocks(sink.clone());
+        }
         self.recompute = Some(sink.clone());
     }
 

@@ -74,7 +74,8 @@ fn gradient_checkpointing_changes_memory_not_results() {
                 ..Compute::default()
             },
         );
-        // The forward pass runs the same operations on the same values.
+        // The forward pass runs the same operations on the same values: the loss is equal
+        // bit for bit.
         assert_eq!(plain.total, recomputed.total, "{stage:?}");
         assert_eq!(plain.terms, recomputed.terms, "{stage:?}");
         let (mut block_tensors, mut with_gradient) = (0, 0);
@@ -85,10 +86,15 @@ fn gradient_checkpointing_changes_memory_not_results() {
                 .iter()
                 .zip(&b)
                 .fold(0f32, |m, (x, y)| m.max((x - y).abs()));
-            // The recomputation runs the block's operations in the same order and receives the
-            // gradient the block's output would: the sums are the same, bit for bit.
+            // The recomputation runs each block's operations in the same order on the same
+            // values. What can differ is the order in which candle's backward pass sums three
+            // or more gradient contributions into one tensor (a convolution's replicate
+            // padding reads its input three times): the visiting order follows the graph
+            // around the block, which is the whole network without checkpointing and the block
+            // alone with it. Measured: at most 8.9e-7 of the tensor's largest gradient (both
+            // stages), a few f32 roundings; a wrong recomputation would be off by the gradient itself.
             assert!(
-                worst == 0.0,
+                worst <= 1e-5 * scale,
                 "{stage:?} {name}: checkpointed gradient off by {worst:e} (max |g| {scale:e})"
             );
             // The blocks' parameters get their gradients from the recomputation only (the

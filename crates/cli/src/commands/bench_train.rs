@@ -41,8 +41,9 @@ pub struct TrainStepArgs {
     /// cuda, f32 on the cpu].
     #[arg(long)]
     pub dtype: Option<String>,
-    /// Recompute every encoder, decoder and point/confidence decoder block in the backward
-    /// pass instead of keeping its activations (the reference's gradient checkpointing): the
+    /// Recompute every encoder, decoder and point/confidence decoder block, and the conv
+    /// heads' residual blocks and output branches, in the backward pass instead of keeping
+    /// their activations (the reference's gradient checkpointing, extended to the heads): the
     /// memory of one block's activations for about a third more arithmetic.
     #[arg(long)]
     pub gradient_checkpointing: bool,

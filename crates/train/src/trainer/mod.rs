@@ -70,8 +70,9 @@ pub struct TrainConfig {
 
 /// How a micro-step computes, without changing what: the number format of the network's
 /// matrix products (the reference trains under bf16 autocast on CUDA; the criterion always
-/// runs in f32) and gradient checkpointing of the transformer blocks (less memory, about a
-/// third more arithmetic, the same values bit for bit).
+/// runs in f32) and gradient checkpointing of the transformer blocks and the conv heads (less
+/// memory, about a third more arithmetic; the same loss bit for bit, the same gradients to a
+/// few f32 roundings).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 pub struct Compute {
     #[serde(default)]
