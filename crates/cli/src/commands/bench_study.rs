@@ -9,6 +9,7 @@ use crate::commands::flag_defaults;
 use crate::commands::plan::PlanOptions;
 use crate::commands::reconstruct::{prepare_run, reconstruct_with_progress, RunOptions};
 use crate::commands::small_network;
+use crate::progress::human_duration;
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use geoff3d_core::allocator::release_freed_memory;
@@ -225,6 +226,8 @@ pub fn run_study(
         study.seeds,
         cpu_model()
     );
+    let cases = study.scenes.len() * study.seeds.len() * study.predictors.len() * settings.len();
+    let mut done = 0usize;
     for preset_name in &study.scenes {
         let preset = Preset::parse(preset_name)?;
         // values[predictor][setting][column] over the seeds
@@ -249,10 +252,14 @@ pub fn run_study(
                     for (ci, v) in row.into_iter().enumerate().take(columns.len()) {
                         values[pi][si][ci].push(v);
                     }
+                    done += 1;
+                    let elapsed = started.elapsed().as_secs_f64();
+                    let eta = elapsed / done as f64 * (cases - done) as f64;
                     eprintln!(
-                        "{} seed {seed}: {predictor}, {setting} done ({:.0} s)",
+                        "{} seed {seed}: {predictor}, {setting} done; {done}/{cases} runs, elapsed {}, ETA {}",
                         preset.name(),
-                        started.elapsed().as_secs_f64()
+                        human_duration(elapsed),
+                        human_duration(eta)
                     );
                 }
             }
