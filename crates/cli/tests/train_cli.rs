@@ -78,6 +78,19 @@ fn train_run(
     resume: bool,
     threads: Option<&str>,
 ) -> String {
+    ok(&train_command(scene, out, stop_after, resume, threads)
+        .output()
+        .unwrap())
+}
+
+/// The command [`train_run`] runs.
+fn train_command(
+    scene: &std::path::Path,
+    out: &std::path::Path,
+    stop_after: Option<u32>,
+    resume: bool,
+    threads: Option<&str>,
+) -> std::process::Command {
     let config = shared().join("fixtures/model/geoff3d_tiny/config.json");
     let mut cmd = geoff3d();
     cmd.args(["train", "--stage", "1", "--data"])
@@ -112,7 +125,7 @@ fn train_run(
     if let Some(t) = threads {
         cmd.env("RAYON_NUM_THREADS", t);
     }
-    ok(&cmd.output().unwrap())
+    cmd
 }
 
 /// log.jsonl without the wall-clock field.
@@ -193,33 +206,7 @@ fn training_resumes_bit_for_bit_and_does_not_depend_on_threads() {
         split.join("checkpoint-last.safetensors"),
     )
     .unwrap();
-    let config = shared().join("fixtures/model/geoff3d_tiny/config.json");
-    let foreign = geoff3d()
-        .args(["train", "--stage", "1", "--data"])
-        .arg(&scene)
-        .arg("--model-config")
-        .arg(&config)
-        .arg("--out")
-        .arg(&split)
-        .args([
-            "--steps",
-            "3",
-            "--accumulation",
-            "2",
-            "--resolution",
-            "42",
-            "--max-views",
-            "3",
-        ])
-        .args([
-            "--images-per-batch",
-            "3",
-            "--lr",
-            "1e-4",
-            "--checkpoint-every",
-            "1",
-            "--resume",
-        ])
+    let foreign = train_command(&scene, &split, None, true, None)
         .output()
         .unwrap();
     assert!(!foreign.status.success());

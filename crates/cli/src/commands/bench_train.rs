@@ -3,14 +3,14 @@
 //! full-size network (Pi3X-size GeoFF3D) on 2 views at 224×168, from the constructor's
 //! initialisation on a small simulated scene. Nothing is written but the scene.
 
+use crate::commands::train::ComputeArgs;
 use anyhow::{Context, Result};
 use clap::Args;
 use geoff3d_model::ModelConfig;
-use geoff3d_model::Precision;
 use geoff3d_train::criterion::Criterion;
 use geoff3d_train::optim::{clip_global_norm, AdamW, AdamWSettings, ParamGroups};
 use geoff3d_train::samples::{make_batch, SampleSettings, TrainingScene};
-use geoff3d_train::trainer::{initial_params, micro_step, Compute, Init};
+use geoff3d_train::trainer::{initial_params, micro_step, Init};
 use geoff3d_train::Stage;
 use std::time::Instant;
 
@@ -33,36 +33,8 @@ pub struct TrainStepArgs {
     /// Also clip and take the AdamW update (its moments hold twice the weights' memory).
     #[arg(long)]
     pub with_optimizer: bool,
-    /// cpu, or cuda when built with the `cuda` feature.
-    #[arg(long, default_value = "cpu")]
-    pub device: String,
-    /// Number format of the network's matrix products: f32, bf16 or f16 (autocast as the
-    /// reference: weights, normalisations and the criterion stay f32) [default: bf16 on
-    /// cuda, f32 on the cpu].
-    #[arg(long)]
-    pub dtype: Option<String>,
-    /// Recompute every encoder, decoder and point/confidence decoder block, and the conv
-    /// heads' residual blocks and output branches, in the backward pass instead of keeping
-    /// their activations (the reference's gradient checkpointing, extended to the heads): the
-    /// memory of one block's activations for about a third more arithmetic.
-    #[arg(long)]
-    pub gradient_checkpointing: bool,
-}
-
-/// The micro-step settings of `--dtype` and `--gradient-checkpointing`, for `train` and for
-/// this benchmark alike.
-pub fn compute_of(
-    dtype: Option<&str>,
-    gradient_checkpointing: bool,
-    device: &candle_core::Device,
-) -> Result<Compute> {
-    Ok(Compute {
-        dtype: match dtype {
-            Some(name) => name.parse::<Precision>()?,
-            None => Precision::default_for(device),
-        },
-        gradient_checkpointing,
-    })
+    #[command(flatten)]
+    pub compute: ComputeArgs,
 }
 
 fn gib(bytes: Option<u64>) -> String {
@@ -82,8 +54,7 @@ pub fn run(args: TrainStepArgs) -> Result<()> {
     anyhow::ensure!(args.views >= 2, "--views must be at least 2");
     let stage = Stage::from_number(args.stage).context("--stage must be 1 or 2")?;
     let cfg = ModelConfig::from_preset_or_file(&args.model_config)?;
-    let device = geoff3d_model::device::device_from_name(&args.device)?;
-    let compute = compute_of(args.dtype.as_deref(), args.gradient_checkpointing, &device)?;
+    let (device, compute) = args.compute.resolve()?;
     let work = tempfile::tempdir()?;
     let mut options = geoff3d_synth::SynthOptions::new(geoff3d_synth::Preset::Block, 0);
     options.views = Some(args.views.max(8));
@@ -141,7 +112,7 @@ pub fn run(args: TrainStepArgs) -> Result<()> {
         } else {
             ""
         },
-        args.device,
+        args.compute.device,
         cpu,
         candle_core::utils::get_num_threads()
     );

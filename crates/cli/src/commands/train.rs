@@ -4,10 +4,10 @@
 use crate::progress::{human_duration, Stage as ProgressStage};
 use anyhow::Context;
 use clap::{Args, Subcommand};
-use geoff3d_model::ModelConfig;
+use geoff3d_model::{ModelConfig, Precision};
 use geoff3d_train::criterion::{evaluate_named, TERMS};
 use geoff3d_train::trainer::log::StepLog;
-use geoff3d_train::trainer::{train, Init, Progress, TrainConfig};
+use geoff3d_train::trainer::{train, Compute, Init, Progress, TrainConfig};
 use geoff3d_train::Stage;
 use std::collections::BTreeMap;
 use std::path::PathBuf;
@@ -49,20 +49,8 @@ pub struct TrainRunArgs {
     /// Continue the run in --out from its last checkpoint (same flags).
     #[arg(long)]
     pub resume: bool,
-    /// cpu, or cuda when built with the `cuda` feature.
-    #[arg(long, default_value = "cpu")]
-    pub device: String,
-    /// Number format of the network's matrix products: f32, bf16 or f16 (autocast as the
-    /// reference: weights, normalisations and the criterion stay f32) [default: bf16 on
-    /// cuda, f32 on the cpu].
-    #[arg(long)]
-    pub dtype: Option<String>,
-    /// Recompute every encoder, decoder and point/confidence decoder block, and the conv
-    /// heads' residual blocks and output branches, in the backward pass instead of keeping
-    /// their activations (the reference's gradient checkpointing, extended to the heads): the
-    /// memory of one block's activations for about a third more arithmetic.
-    #[arg(long)]
-    pub gradient_checkpointing: bool,
+    #[command(flatten)]
+    pub compute: ComputeArgs,
     /// Seed of every random choice (batches, augmentation, priors, initialisation).
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
@@ -93,6 +81,41 @@ pub struct TrainRunArgs {
     /// checkpoint; `--resume` continues the run exactly.
     #[arg(long)]
     pub stop_after: Option<u64>,
+}
+
+/// Where and how a training micro-step computes (`train` and `bench train-step`).
+#[derive(Args, Debug)]
+pub struct ComputeArgs {
+    /// cpu, or cuda when built with the `cuda` feature.
+    #[arg(long, default_value = "cpu")]
+    pub device: String,
+    /// Number format of the network's matrix products: f32, bf16 or f16 (autocast as the
+    /// reference: weights, normalisations and the criterion stay f32) [default: bf16 on
+    /// cuda, f32 on the cpu].
+    #[arg(long)]
+    pub dtype: Option<String>,
+    /// Recompute every encoder, decoder and point/confidence decoder block, and the conv
+    /// heads' residual blocks and output branches, in the backward pass instead of keeping
+    /// their activations (the reference's gradient checkpointing, extended to the heads): the
+    /// memory of one block's activations for about a third more arithmetic.
+    #[arg(long)]
+    pub gradient_checkpointing: bool,
+}
+
+impl ComputeArgs {
+    /// The device, and the micro-step settings on it (`--dtype` defaults to the device's).
+    pub fn resolve(&self) -> anyhow::Result<(candle_core::Device, Compute)> {
+        let device = geoff3d_model::device::device_from_name(&self.device)?;
+        let dtype = match &self.dtype {
+            Some(name) => name.parse::<Precision>()?,
+            None => Precision::default_for(&device),
+        };
+        let compute = Compute {
+            dtype,
+            gradient_checkpointing: self.gradient_checkpointing,
+        };
+        Ok((device, compute))
+    }
 }
 
 #[derive(Subcommand)]
@@ -177,12 +200,8 @@ fn run_training(args: TrainRunArgs) -> anyhow::Result<()> {
         anyhow::ensure!(i >= 1, "--images-per-batch must be at least 1");
         config.images_per_batch = i;
     }
-    let device = geoff3d_model::device::device_from_name(&args.device)?;
-    config.compute = crate::commands::bench_train::compute_of(
-        args.dtype.as_deref(),
-        args.gradient_checkpointing,
-        &device,
-    )?;
+    let (device, compute) = args.compute.resolve()?;
+    config.compute = compute;
     let mut progress = StepProgress {
         stage: ProgressStage::new("train", "steps", config.steps),
         first: None,
