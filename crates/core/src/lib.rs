@@ -12,6 +12,7 @@
 pub mod allocator;
 pub mod camera;
 pub mod depth_map;
+pub mod enu_utm;
 pub mod gasim;
 pub mod geodesy;
 pub mod hash;

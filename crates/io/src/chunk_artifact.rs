@@ -179,7 +179,7 @@ impl ChunkArtifact {
                 .map(String::as_str),
             &bad,
         )?;
-        let tensor = |name: &str, dtype: Dtype, shape: &[usize]| -> Result<Vec<u8>> {
+        let tensor = |name: &str, dtype: Dtype, shape: &[usize]| -> Result<&[u8]> {
             let t = st
                 .tensor(name)
                 .map_err(|_| bad(format!("tensor {name} is missing")))?;
@@ -190,21 +190,17 @@ impl ChunkArtifact {
                     t.shape()
                 )));
             }
-            Ok(t.data().to_vec())
+            Ok(t.data())
         };
-        let as_f32 = |b: Vec<u8>| -> Vec<f32> {
+        // Straight from the file's bytes (one pass, no intermediate copy).
+        let as_f32 = |b: &[u8]| -> Vec<f32> {
             b.chunks_exact(4)
                 .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
                 .collect()
         };
-        let as_f64 = |b: Vec<u8>| -> Vec<f64> {
-            b.chunks_exact(8)
-                .map(|c| f64::from_le_bytes(c.try_into().expect("8 bytes")))
-                .collect()
-        };
         let n = meta.views.len();
-        let c2w = as_f64(tensor("c2w", Dtype::F64, &[n, 4, 4])?);
-        let k = as_f64(tensor("intrinsics", Dtype::F64, &[n, 4])?);
+        let c2w = f64_values(tensor("c2w", Dtype::F64, &[n, 4, 4])?);
+        let k = f64_values(tensor("intrinsics", Dtype::F64, &[n, 4])?);
         let mut views = Vec::with_capacity(n);
         for (i, m) in meta.views.iter().enumerate() {
             let (w, h) = (m.width as usize, m.height as usize);
@@ -216,19 +212,15 @@ impl ChunkArtifact {
                 })
             };
             let rays_name = format!("rays.{i}");
-            let rays = if st.names().contains(&rays_name.as_str()) {
+            let rays = if st.tensor(&rays_name).is_ok() {
                 let flat = as_f32(tensor(&rays_name, Dtype::F32, &[h, w, 2])?);
                 Some(flat.chunks_exact(2).map(|r| [r[0], r[1]]).collect())
             } else {
                 None
             };
-            let mut rows = [[0.0; 4]; 4];
-            for (r, row) in rows.iter_mut().enumerate() {
-                row.copy_from_slice(&c2w[16 * i + 4 * r..16 * i + 4 * r + 4]);
-            }
             let kk = &k[4 * i..4 * i + 4];
             views.push(ArtifactView {
-                c2w: Se3::from_rows(&rows),
+                c2w: pose_at(&c2w, i),
                 intrinsics: Pinhole::new(kk[0], kk[1], kk[2], kk[3], m.width, m.height),
                 depth: map("depth")?,
                 confidence: map("confidence")?,
@@ -239,31 +231,107 @@ impl ChunkArtifact {
     }
 
     pub fn read(path: &Path) -> Result<ChunkArtifact> {
-        let bytes = std::fs::read(path).map_err(|e| IoError::io(path, e))?;
-        Self::decode(&bytes, path)
+        let file = std::fs::File::open(path).map_err(|e| IoError::io(path, e))?;
+        // Mapped rather than read: decoding copies the maps out once, where a read copied the
+        // whole file into fresh (kernel-zeroed) memory first; a run reads every artifact
+        // several times.
+        // SAFETY: read-only map of a file this crate writes atomically (a new file renamed
+        // into place: an artifact is never rewritten or truncated in place); the map is
+        // dropped before this returns.
+        let map = unsafe { memmap2::Mmap::map(&file) }.map_err(|e| IoError::io(path, e))?;
+        Self::decode(&map, path)
     }
 
     /// The metadata alone, from the safetensors header (the tensors are not read): enough to
     /// tell which run and chunk a file belongs to.
     pub fn read_meta(path: &Path) -> Result<ArtifactMeta> {
-        use std::io::Read;
         let bad = |m: String| IoError::format(path, format!("chunk artifact: {m}"));
-        let mut file = std::fs::File::open(path).map_err(|e| IoError::io(path, e))?;
-        let mut len = [0u8; 8];
-        file.read_exact(&mut len)
-            .map_err(|e| IoError::io(path, e))?;
-        let len = u64::from_le_bytes(len);
-        // safetensors caps its header at 100 MB.
-        if len > 100_000_000 {
-            return Err(bad(format!("header of {len} bytes")));
-        }
-        let mut header = vec![0u8; len as usize];
-        file.read_exact(&mut header)
-            .map_err(|e| IoError::io(path, e))?;
-        let header: serde_json::Value =
-            serde_json::from_slice(&header).map_err(|e| bad(format!("header: {e}")))?;
+        let (header, _, _) = read_header(path)?;
         parse_meta(header["__metadata__"]["geoff3d"].as_str(), &bad)
     }
+
+    /// The views' cameras alone (camera-to-world pose, intrinsics): the header and the two
+    /// small tensors are read, the maps are not (alignment and export need only the cameras).
+    pub fn read_cameras(path: &Path) -> Result<Vec<(Se3, Pinhole)>> {
+        let bad = |m: String| IoError::format(path, format!("chunk artifact: {m}"));
+        let (header, data_start, mut file) = read_header(path)?;
+        let meta = parse_meta(header["__metadata__"]["geoff3d"].as_str(), &bad)?;
+        let n = meta.views.len();
+        let mut f64_tensor = |name: &str, shape: &[u64]| -> Result<Vec<f64>> {
+            use std::io::{Read, Seek, SeekFrom};
+            let t = &header[name];
+            let dims: Option<Vec<u64>> = t["shape"]
+                .as_array()
+                .map(|s| s.iter().filter_map(|d| d.as_u64()).collect());
+            let offsets: Option<Vec<u64>> = t["data_offsets"]
+                .as_array()
+                .map(|s| s.iter().filter_map(|d| d.as_u64()).collect());
+            let len = 8 * shape.iter().product::<u64>();
+            match (t["dtype"].as_str(), dims, offsets.as_deref()) {
+                (Some("F64"), Some(d), Some(&[start, end]))
+                    if d == shape && end.checked_sub(start) == Some(len) =>
+                {
+                    let mut bytes = vec![0u8; len as usize];
+                    file.seek(SeekFrom::Start(data_start + start))
+                        .and_then(|_| file.read_exact(&mut bytes))
+                        .map_err(|e| IoError::io(path, e))?;
+                    Ok(f64_values(&bytes))
+                }
+                _ => Err(bad(format!(
+                    "tensor {name} is missing or not F64 {shape:?}"
+                ))),
+            }
+        };
+        let c2w = f64_tensor("c2w", &[n as u64, 4, 4])?;
+        let k = f64_tensor("intrinsics", &[n as u64, 4])?;
+        Ok(meta
+            .views
+            .iter()
+            .enumerate()
+            .map(|(i, m)| {
+                let kk = &k[4 * i..4 * i + 4];
+                let pinhole = Pinhole::new(kk[0], kk[1], kk[2], kk[3], m.width, m.height);
+                (pose_at(&c2w, i), pinhole)
+            })
+            .collect())
+    }
+}
+
+/// A safetensors file's JSON header, where its tensor data starts, and the open file.
+fn read_header(path: &Path) -> Result<(serde_json::Value, u64, std::fs::File)> {
+    use std::io::Read;
+    let bad = |m: String| IoError::format(path, format!("chunk artifact: {m}"));
+    let mut file = std::fs::File::open(path).map_err(|e| IoError::io(path, e))?;
+    let mut len = [0u8; 8];
+    file.read_exact(&mut len)
+        .map_err(|e| IoError::io(path, e))?;
+    let len = u64::from_le_bytes(len);
+    // safetensors caps its header at 100 MB.
+    if len > 100_000_000 {
+        return Err(bad(format!("header of {len} bytes")));
+    }
+    let mut header = vec![0u8; len as usize];
+    file.read_exact(&mut header)
+        .map_err(|e| IoError::io(path, e))?;
+    let header: serde_json::Value =
+        serde_json::from_slice(&header).map_err(|e| bad(format!("header: {e}")))?;
+    Ok((header, 8 + len, file))
+}
+
+/// Little-endian f64 values of a tensor's bytes.
+fn f64_values(b: &[u8]) -> Vec<f64> {
+    b.chunks_exact(8)
+        .map(|c| f64::from_le_bytes(c.try_into().expect("8 bytes")))
+        .collect()
+}
+
+/// The `i`-th camera-to-world pose of a `[V, 4, 4]` c2w tensor.
+fn pose_at(c2w: &[f64], i: usize) -> Se3 {
+    let mut rows = [[0.0; 4]; 4];
+    for (r, row) in rows.iter_mut().enumerate() {
+        row.copy_from_slice(&c2w[16 * i + 4 * r..16 * i + 4 * r + 4]);
+    }
+    Se3::from_rows(&rows)
 }
 
 /// The geoff3d metadata of an artifact's header, of this build's layout version.
@@ -351,8 +419,12 @@ mod tests {
         assert_eq!(a.encode().unwrap(), b.encode().unwrap());
         // The header alone gives the same metadata; a file that is not an artifact does not.
         assert_eq!(ChunkArtifact::read_meta(&p).unwrap(), a.meta);
+        // So do the cameras alone.
+        let cameras: Vec<(Se3, Pinhole)> = a.views.iter().map(|v| (v.c2w, v.intrinsics)).collect();
+        assert_eq!(ChunkArtifact::read_cameras(&p).unwrap(), cameras);
         std::fs::write(&p, b"not an artifact at all").unwrap();
         assert!(ChunkArtifact::read_meta(&p).is_err());
+        assert!(ChunkArtifact::read_cameras(&p).is_err());
     }
 
     #[test]

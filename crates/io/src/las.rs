@@ -8,8 +8,9 @@
 
 use crate::error::{IoError, Result};
 use crate::ply::PointCloud;
-use geoff3d_core::utm::{to_utm_in_zone, UtmZone};
-use geoff3d_core::{EnuFrame, Geodetic, Vec3};
+use geoff3d_core::enu_utm::EnuToUtm;
+use geoff3d_core::utm::UtmZone;
+use geoff3d_core::Geodetic;
 use rayon::prelude::*;
 use std::path::Path;
 
@@ -19,6 +20,12 @@ pub(crate) const LAS_SCALE: f64 = 0.001;
 /// Points converted per rayon task in [`write_las_utm`]: large enough to amortise scheduling,
 /// small enough to balance a 10M-point cloud over all cores.
 const UTM_CHUNK: usize = 16 * 1024;
+
+/// Points per LAZ chunk (the LASzip default, which the writer uses).
+const LAZ_CHUNK_POINTS: usize = 50_000;
+
+/// Points handed to the LAZ writer at once: whole chunks, a few per thread.
+const LAZ_SLAB: usize = 32 * LAZ_CHUNK_POINTS;
 
 fn las_err(path: &Path, e: las::Error) -> IoError {
     IoError::format(path, format!("LAS/LAZ: {e}"))
@@ -257,18 +264,16 @@ pub fn write_las_utm_points(
     write_las_with_crs(path, utm, colors, Some(wkt))
 }
 
-/// Local ENU about `origin` to (easting, northing, ellipsoidal height) in `zone`, in parallel.
+/// Local ENU about `origin` to (easting, northing, ellipsoidal height) in `zone`, in parallel,
+/// interpolated within nanometres of the exact conversion where points come spatially ordered
+/// ([`geoff3d_core::enu_utm`]); the batches are fixed, so the result does not depend on threads.
 pub fn enu_to_utm(points: &[[f64; 3]], origin: Geodetic, zone: UtmZone) -> Vec<[f64; 3]> {
-    let frame = EnuFrame::new(origin);
+    let conv = EnuToUtm::new(origin, zone);
     let mut out = vec![[0.0; 3]; points.len()];
     out.par_chunks_mut(UTM_CHUNK)
         .zip(points.par_chunks(UTM_CHUNK))
         .for_each(|(out, local)| {
-            for (o, p) in out.iter_mut().zip(local) {
-                let g = frame.enu_to_geodetic(&Vec3::new(p[0], p[1], p[2]));
-                let u = to_utm_in_zone(&g, zone);
-                *o = [u.easting, u.northing, g.h];
-            }
+            conv.convert_batch(local, out);
         });
     out
 }
@@ -328,11 +333,38 @@ pub(crate) fn las_offsets(path: &Path, points: &[[f64; 3]]) -> Result<[f64; 3]> 
 /// The one LAS/LAZ writer behind [`write_las`] and [`write_las_utm`]: 1 mm scale, offset at
 /// the rounded centre of the extent, optional colours, and when `wkt` is given an OGC
 /// coordinate system WKT VLR with the global-encoding WKT bit set.
+/// A fused point as a LAS record (8-bit colours spread over the 16-bit range).
+fn las_point(p: &[f64; 3], rgb: Option<[u8; 3]>) -> las::Point {
+    las::Point {
+        x: p[0],
+        y: p[1],
+        z: p[2],
+        color: rgb.map(|[r, g, b]| las::Color {
+            red: r as u16 * 257,
+            green: g as u16 * 257,
+            blue: b as u16 * 257,
+        }),
+        ..Default::default()
+    }
+}
+
 fn write_las_with_crs(
     path: &Path,
     points: &[[f64; 3]],
     colors: Option<&[[u8; 3]]>,
     wkt: Option<&str>,
+) -> Result<()> {
+    write_las_in_slabs(path, points, colors, wkt, LAZ_SLAB)
+}
+
+/// [`write_las_with_crs`] handing the writer `slab` points at a time (a multiple of the LAZ
+/// chunk; the file does not depend on it).
+fn write_las_in_slabs(
+    path: &Path,
+    points: &[[f64; 3]],
+    colors: Option<&[[u8; 3]]>,
+    wkt: Option<&str>,
+    slab_points: usize,
 ) -> Result<()> {
     refuse_unstorable(path, points, colors)?;
     let mut builder = las::Builder::from((1, 4));
@@ -367,23 +399,33 @@ fn write_las_with_crs(
     let mut writer = std::mem::ManuallyDrop::new(
         las::Writer::from_path(path, header).map_err(|e| las_err(path, e))?,
     );
-    for (i, p) in points.iter().enumerate() {
-        let color = colors.map(|c| {
-            let [r, g, b] = c[i];
-            las::Color {
-                red: r as u16 * 257,
-                green: g as u16 * 257,
-                blue: b as u16 * 257,
-            }
-        });
-        let point = las::Point {
-            x: p[0],
-            y: p[1],
-            z: p[2],
-            color,
-            ..Default::default()
-        };
-        writer.write_point(point).map_err(|e| las_err(path, e))?;
+    // Slabs of whole LAZ chunks, encoded in parallel and handed to the compressor at once: it
+    // compresses a slab's chunks in parallel (point by point, it had one chunk at a time).
+    let builder = las::PointDataBuilder::new().for_header(writer.header());
+    for (s, slab) in points.chunks(slab_points).enumerate() {
+        let encoded: Vec<las::PointData> = slab
+            .par_chunks(LAZ_CHUNK_POINTS)
+            .enumerate()
+            .map(|(c, part)| {
+                let first = s * slab_points + c * LAZ_CHUNK_POINTS;
+                builder.clone().build_from_points(
+                    part.iter()
+                        .enumerate()
+                        .map(|(j, p)| las_point(p, colors.map(|c| c[first + j]))),
+                )
+            })
+            .collect::<std::result::Result<_, _>>()
+            .map_err(|e| las_err(path, e))?;
+        let bytes = encoded
+            .iter()
+            .flat_map(|d| d.raw_bytes())
+            .copied()
+            .collect();
+        let data = builder
+            .clone()
+            .build_from_bytes(bytes)
+            .map_err(|e| las_err(path, e))?;
+        writer.write_points(&data).map_err(|e| las_err(path, e))?;
     }
     writer.close().map_err(|e| las_err(path, e))?;
     // Closed: dropping it now does nothing more.
@@ -394,6 +436,8 @@ fn write_las_with_crs(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use geoff3d_core::utm::to_utm_in_zone;
+    use geoff3d_core::{EnuFrame, Vec3};
 
     #[test]
     fn round_trip_las_and_laz_to_the_millimetre() {
@@ -647,6 +691,45 @@ mod tests {
     }
 
     #[test]
+    fn laz_written_in_slabs_of_chunks_is_the_same_file() {
+        let dir = tempfile::tempdir().unwrap();
+        // Three LAZ chunks, the last one short.
+        let n = 2 * LAZ_CHUNK_POINTS + 3_001;
+        let points: Vec<[f64; 3]> = (0..n)
+            .map(|i| {
+                let f = i as f64;
+                [
+                    396_000.0 + (f * 0.37) % 900.0,
+                    5_001_000.0 + f * 0.011,
+                    240.0 + (f * 0.7).sin(),
+                ]
+            })
+            .collect();
+        let colors: Vec<[u8; 3]> = (0..n)
+            .map(|i| [i as u8, (i / 256) as u8, (i % 7) as u8])
+            .collect();
+        let write = |name: &str, slab: usize| {
+            let path = dir.path().join(name);
+            write_las_in_slabs(&path, &points, Some(&colors), Some("WKT"), slab).unwrap();
+            std::fs::read(path).unwrap()
+        };
+        let one = write("one.laz", LAZ_SLAB);
+        assert_eq!(
+            one,
+            write("two.laz", 2 * LAZ_CHUNK_POINTS),
+            "slab size changed the file"
+        );
+        let back = read_las(&dir.path().join("one.laz")).unwrap();
+        assert_eq!(back.colors.as_deref(), Some(&colors[..]));
+        for (b, p) in back.points.iter().zip(&points) {
+            assert!(
+                (0..3).all(|k| (b[k] - p[k]).abs() <= 0.5e-3 + 1e-9),
+                "{b:?} {p:?}"
+            );
+        }
+    }
+
+    #[test]
     fn parallel_conversion_keeps_order_across_chunks() {
         // More than one chunk, so the zip of parallel chunks is exercised.
         let origin = Geodetic::new(-33.9, 151.2, 40.0);
@@ -656,12 +739,11 @@ mod tests {
             .map(|i| [i as f64 * 0.1, -(i as f64) * 0.05, 1.0])
             .collect();
         let utm = enu_to_utm(&points, origin, zone);
-        let frame = EnuFrame::new(origin);
+        let exact = EnuToUtm::new(origin, zone);
         for i in [0, UTM_CHUNK - 1, UTM_CHUNK, n - 1] {
-            let p = points[i];
-            let g = frame.enu_to_geodetic(&Vec3::new(p[0], p[1], p[2]));
-            let u = to_utm_in_zone(&g, zone);
-            assert_eq!(utm[i], [u.easting, u.northing, g.h]);
+            let e = exact.exact(&points[i]);
+            // Interpolated within nanometres of the exact conversion (core::enu_utm).
+            assert!((0..3).all(|k| (utm[i][k] - e[k]).abs() < 2e-8), "{i}");
         }
         assert!(!zone.north && zone.number == 56);
     }

@@ -13,6 +13,7 @@ use geoff3d_core::{Sim3, Vec3};
 use geoff3d_io::chunk_artifact::ArtifactView;
 use hierarchy::MergeStep;
 use serde::{Deserialize, Serialize};
+use std::collections::HashMap;
 use std::sync::Arc;
 
 /// A view of a chunk, as the merge step sees it.
@@ -107,12 +108,26 @@ pub fn post_align(
         }
         let a = representative(&anchor, chunk_views);
         let m = representative(&moved, chunk_views);
-        let mut loaded = Vec::new();
-        for (view, &(mc, mp)) in &m {
-            if let Some(&(ac, ap)) = a.get(view) {
-                loaded.push((mc, source.view(mc, mp)?, ac, source.view(ac, ap)?));
-            }
+        let pairs: Vec<((usize, usize), (usize, usize))> = m
+            .iter()
+            .filter_map(|(view, &moved)| Some((moved, *a.get(view)?)))
+            .collect();
+        // Read chunk by chunk (each chunk's artifact decoded once per step, whatever the
+        // store's cache holds), then use the views in the pairs' order.
+        let mut wanted: Vec<(usize, usize)> = pairs.iter().flat_map(|&(m, a)| [m, a]).collect();
+        wanted.sort_unstable();
+        wanted.dedup();
+        let mut views = HashMap::with_capacity(wanted.len());
+        for (c, p) in wanted {
+            views.insert((c, p), source.view(c, p)?);
         }
+        let loaded: Vec<_> = pairs
+            .iter()
+            .map(|&((mc, mp), (ac, ap))| {
+                (mc, views[&(mc, mp)].clone(), ac, views[&(ac, ap)].clone())
+            })
+            .collect();
+        drop(views);
         record.shared_views = loaded.len();
         let shared: Vec<SharedView> = loaded
             .iter()

@@ -365,11 +365,11 @@ fn align_chunks(
         if !usable[k] {
             continue;
         }
-        let views = store.views(k).map_err(SlrfError::Run)?;
+        let cameras = store.cameras(k).map_err(SlrfError::Run)?;
         for (pos, i) in c.all_views().into_iter().enumerate() {
             if c.core_views.contains(&i) {
                 if let Some(prior) = req.scene.views[i].translation_prior {
-                    src.push(pre_global[k].apply(&views[pos].c2w.t));
+                    src.push(pre_global[k].apply(&cameras[pos].0.t));
                     dst.push(prior);
                 }
             }

@@ -67,11 +67,11 @@ pub fn final_cameras(
         if outcomes[k].status == ChunkStatus::Failed {
             continue;
         }
-        let views = store.views(k).map_err(SlrfError::Run)?;
+        let cameras = store.cameras(k).map_err(SlrfError::Run)?;
         for (pos, i) in c.all_views().into_iter().enumerate() {
             if c.core_views.contains(&i) {
-                let v = &views[pos];
-                by_view[i] = Some((transforms[k].apply_pose(&v.c2w), v.intrinsics, c.id));
+                let (c2w, intrinsics) = &cameras[pos];
+                by_view[i] = Some((transforms[k].apply_pose(c2w), *intrinsics, c.id));
             }
         }
     }

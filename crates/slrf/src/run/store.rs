@@ -2,6 +2,7 @@
 //! alignment and fusion passes do not decode a chunk once per view.
 
 use crate::align::ViewSource;
+use geoff3d_core::{Pinhole, Se3};
 use geoff3d_io::chunk_artifact::{artifact_path, ArtifactView, ChunkArtifact};
 use std::collections::VecDeque;
 use std::path::PathBuf;
@@ -45,6 +46,20 @@ impl ChunkStore {
             cache.pop_front();
         }
         Ok(views)
+    }
+}
+
+impl ChunkStore {
+    /// The views' cameras (camera-to-world pose, intrinsics) of chunk `id`: from the cache
+    /// when it holds the chunk, else from the artifact's camera tensors alone.
+    pub fn cameras(&self, id: usize) -> Result<Vec<(Se3, Pinhole)>, String> {
+        {
+            let cache = self.cache.lock().expect("chunk cache lock");
+            if let Some((_, v)) = cache.iter().find(|(c, _)| *c == id) {
+                return Ok(v.iter().map(|v| (v.c2w, v.intrinsics)).collect());
+            }
+        }
+        ChunkArtifact::read_cameras(&self.path(id)).map_err(|e| e.to_string())
     }
 }
 
