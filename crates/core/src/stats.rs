@@ -22,9 +22,31 @@ pub fn quantile_sorted(sorted: &[f64], q: f64) -> Option<f64> {
     Some(sorted[lo] + (sorted[hi] - sorted[lo]) * frac)
 }
 
-/// Quantile of the finite values of `xs`.
+/// Quantile of the finite values of `xs`: the same value as [`quantile_sorted`] of
+/// [`sorted_finite`], found by selection (linear time) instead of a sort; the fused depth maps'
+/// medians take 10⁵ values each.
 pub fn quantile(xs: &[f64], q: f64) -> Option<f64> {
-    quantile_sorted(&sorted_finite(xs), q)
+    let mut v: Vec<f64> = xs.iter().copied().filter(|x| x.is_finite()).collect();
+    if v.is_empty() {
+        return None;
+    }
+    let q = q.clamp(0.0, 1.0);
+    let pos = q * (v.len() - 1) as f64;
+    let lo = pos.floor() as usize;
+    let hi = pos.ceil() as usize;
+    let frac = pos - lo as f64;
+    let (_, &mut lo_val, upper) = v.select_nth_unstable_by(lo, |a, b| a.total_cmp(b));
+    // The next order statistic is the smallest of those above (total order, as the sort).
+    let hi_val = if hi > lo {
+        upper
+            .iter()
+            .copied()
+            .min_by(|a, b| a.total_cmp(b))
+            .unwrap_or(lo_val)
+    } else {
+        lo_val
+    };
+    Some(lo_val + (hi_val - lo_val) * frac)
 }
 
 /// Median of the finite values of `xs`.
@@ -84,6 +106,17 @@ pub fn quantile_f32(xs: &[f32], q: f64) -> Option<f32> {
 mod tests {
     use super::*;
     use proptest::prelude::*;
+
+    proptest! {
+        #[test]
+        fn selection_gives_the_sorted_quantile(
+            xs in prop::collection::vec(prop_oneof![-1e3f64..1e3, Just(0.0), Just(-0.0), Just(f64::NAN), Just(1.5)], 0..300),
+            q in 0.0f64..=1.0,
+        ) {
+            let want = quantile_sorted(&sorted_finite(&xs), q);
+            prop_assert_eq!(quantile(&xs, q).map(f64::to_bits), want.map(f64::to_bits));
+        }
+    }
 
     #[test]
     fn matches_numpy_linear_quantiles() {

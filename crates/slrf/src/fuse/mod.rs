@@ -91,13 +91,24 @@ pub const VOXEL_RANGE: i64 = 1 << 20;
 pub fn voxel_index(p: &[f64; 3], voxel: f64) -> Option<[i64; 3]> {
     let mut out = [0i64; 3];
     for (o, &c) in out.iter_mut().zip(p) {
-        let i = (c / voxel).floor();
-        if !(i.abs() < VOXEL_RANGE as f64) {
+        let i = floor_in_range(c / voxel)?;
+        if i.abs() >= VOXEL_RANGE {
             return None;
         }
-        *o = i as i64;
+        *o = i;
     }
     Some(out)
+}
+
+/// `x.floor()` as an integer for |x| < 2^52 (`None` beyond, or for NaN). The same value as
+/// `floor`, which the portable x86-64 target calls as a library function: this is the
+/// fusion's innermost operation, three times per point.
+fn floor_in_range(x: f64) -> Option<i64> {
+    if !(x.abs() < (1u64 << 52) as f64) {
+        return None;
+    }
+    let t = x as i64; // truncation toward zero, exact in this range
+    Some(if (t as f64) > x { t - 1 } else { t })
 }
 
 /// Pack a voxel coordinate into a key (21 bits per axis).
@@ -145,9 +156,10 @@ impl VoxelGrid {
         let pf = p.map(|x| x as f32);
         let rgbf = rgb.map(|c| c as f32);
         let w = conf.max(1e-6);
-        match self.index.get(&k) {
-            None => {
-                self.index.insert(k, self.cells.len() as u32);
+        // One hash lookup whether the voxel is new or not.
+        match self.index.entry(k) {
+            std::collections::hash_map::Entry::Vacant(e) => {
+                e.insert(self.cells.len() as u32);
                 self.cells.push(Cell {
                     p: pf,
                     rgb: rgbf,
@@ -155,8 +167,8 @@ impl VoxelGrid {
                     conf,
                 });
             }
-            Some(&i) => {
-                let c = &mut self.cells[i as usize];
+            std::collections::hash_map::Entry::Occupied(e) => {
+                let c = &mut self.cells[*e.get() as usize];
                 match self.keep {
                     VoxelKeep::MostConfident => {
                         if conf > c.conf {
@@ -228,6 +240,41 @@ pub fn empty_fused_cloud(n: usize) -> PointCloud {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use proptest::prelude::*;
+
+    proptest! {
+        #[test]
+        fn floor_in_range_is_floor(x in -1e15f64..1e15, scale in prop::sample::select(vec![1.0, 1e-3, 1e-9, 1e3])) {
+            let x = x * scale;
+            let want = (x.abs() < (1u64 << 52) as f64).then(|| x.floor() as i64);
+            prop_assert_eq!(floor_in_range(x), want);
+        }
+    }
+
+    #[test]
+    fn floor_in_range_at_the_edges() {
+        let edges = [
+            0.0,
+            -0.0,
+            1.0,
+            -1.0,
+            0.5,
+            -0.5,
+            1e-300,
+            -1e-300,
+            4503599627370495.5,
+            -4503599627370495.5,
+        ];
+        for x in edges {
+            assert_eq!(floor_in_range(x), Some(x.floor() as i64), "{x}");
+        }
+        for x in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY, 1e16, -1e16] {
+            assert_eq!(floor_in_range(x), None, "{x}");
+        }
+        let below = f64::from_bits(1.0f64.to_bits() - 1);
+        assert_eq!(floor_in_range(below), Some(0));
+        assert_eq!(floor_in_range(-below), Some(-1));
+    }
 
     #[test]
     fn one_point_per_voxel_keeping_the_most_confident() {
