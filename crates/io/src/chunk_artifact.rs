@@ -218,10 +218,9 @@ impl ChunkArtifact {
             } else {
                 None
             };
-            let kk = &k[4 * i..4 * i + 4];
             views.push(ArtifactView {
                 c2w: pose_at(&c2w, i),
-                intrinsics: Pinhole::new(kk[0], kk[1], kk[2], kk[3], m.width, m.height),
+                intrinsics: pinhole_at(&k, i, m),
                 depth: map("depth")?,
                 confidence: map("confidence")?,
                 rays,
@@ -288,11 +287,7 @@ impl ChunkArtifact {
             .views
             .iter()
             .enumerate()
-            .map(|(i, m)| {
-                let kk = &k[4 * i..4 * i + 4];
-                let pinhole = Pinhole::new(kk[0], kk[1], kk[2], kk[3], m.width, m.height);
-                (pose_at(&c2w, i), pinhole)
-            })
+            .map(|(i, m)| (pose_at(&c2w, i), pinhole_at(&k, i, m)))
             .collect())
     }
 }
@@ -323,6 +318,12 @@ fn f64_values(b: &[u8]) -> Vec<f64> {
     b.chunks_exact(8)
         .map(|c| f64::from_le_bytes(c.try_into().expect("8 bytes")))
         .collect()
+}
+
+/// The `i`-th view's intrinsics of a `[V, 4]` intrinsics tensor (`fx fy cx cy`).
+fn pinhole_at(k: &[f64], i: usize, m: &ArtifactViewMeta) -> Pinhole {
+    let kk = &k[4 * i..4 * i + 4];
+    Pinhole::new(kk[0], kk[1], kk[2], kk[3], m.width, m.height)
 }
 
 /// The `i`-th camera-to-world pose of a `[V, 4, 4]` c2w tensor.

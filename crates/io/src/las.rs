@@ -330,10 +330,7 @@ pub(crate) fn las_offsets(path: &Path, points: &[[f64; 3]]) -> Result<[f64; 3]> 
     Ok(offsets)
 }
 
-/// The one LAS/LAZ writer behind [`write_las`] and [`write_las_utm`]: 1 mm scale, offset at
-/// the rounded centre of the extent, optional colours, and when `wkt` is given an OGC
-/// coordinate system WKT VLR with the global-encoding WKT bit set.
-/// A fused point as a LAS record (8-bit colours spread over the 16-bit range).
+/// A point as a LAS record (8-bit colours spread over the 16-bit range).
 fn las_point(p: &[f64; 3], rgb: Option<[u8; 3]>) -> las::Point {
     las::Point {
         x: p[0],
@@ -348,6 +345,9 @@ fn las_point(p: &[f64; 3], rgb: Option<[u8; 3]>) -> las::Point {
     }
 }
 
+/// The one LAS/LAZ writer behind [`write_las`] and [`write_las_utm`]: 1 mm scale, offset at
+/// the rounded centre of the extent, optional colours, and when `wkt` is given an OGC
+/// coordinate system WKT VLR with the global-encoding WKT bit set.
 fn write_las_with_crs(
     path: &Path,
     points: &[[f64; 3]],
@@ -357,7 +357,7 @@ fn write_las_with_crs(
     write_las_in_slabs(path, points, colors, wkt, LAZ_SLAB)
 }
 
-/// [`write_las_with_crs`] handing the writer `slab` points at a time (a multiple of the LAZ
+/// [`write_las_with_crs`] handing the writer `slab_points` points at a time (a multiple of the LAZ
 /// chunk; the file does not depend on it).
 fn write_las_in_slabs(
     path: &Path,
