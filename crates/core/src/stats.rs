@@ -11,15 +11,19 @@ pub fn sorted_finite(xs: &[f64]) -> Vec<f64> {
 
 /// Quantile `q ∈ [0, 1]` of an ascending slice (linear interpolation). `None` when empty.
 pub fn quantile_sorted(sorted: &[f64], q: f64) -> Option<f64> {
-    if sorted.is_empty() {
+    let (lo, hi, frac) = rank_position(sorted.len(), q)?;
+    Some(sorted[lo] + (sorted[hi] - sorted[lo]) * frac)
+}
+
+/// Where quantile `q` falls among `n` ascending values: the order statistics below and above
+/// and the fraction between them (numpy's linear rule). `None` when `n` is 0.
+fn rank_position(n: usize, q: f64) -> Option<(usize, usize, f64)> {
+    if n == 0 {
         return None;
     }
-    let q = q.clamp(0.0, 1.0);
-    let pos = q * (sorted.len() - 1) as f64;
+    let pos = q.clamp(0.0, 1.0) * (n - 1) as f64;
     let lo = pos.floor() as usize;
-    let hi = pos.ceil() as usize;
-    let frac = pos - lo as f64;
-    Some(sorted[lo] + (sorted[hi] - sorted[lo]) * frac)
+    Some((lo, pos.ceil() as usize, pos - lo as f64))
 }
 
 /// Quantile of the finite values of `xs`: the same value as [`quantile_sorted`] of
@@ -27,14 +31,7 @@ pub fn quantile_sorted(sorted: &[f64], q: f64) -> Option<f64> {
 /// medians take 10⁵ values each.
 pub fn quantile(xs: &[f64], q: f64) -> Option<f64> {
     let mut v: Vec<f64> = xs.iter().copied().filter(|x| x.is_finite()).collect();
-    if v.is_empty() {
-        return None;
-    }
-    let q = q.clamp(0.0, 1.0);
-    let pos = q * (v.len() - 1) as f64;
-    let lo = pos.floor() as usize;
-    let hi = pos.ceil() as usize;
-    let frac = pos - lo as f64;
+    let (lo, hi, frac) = rank_position(v.len(), q)?;
     let (_, &mut lo_val, upper) = v.select_nth_unstable_by(lo, |a, b| a.total_cmp(b));
     // The next order statistic is the smallest of those above (total order, as the sort).
     let hi_val = if hi > lo {
@@ -86,12 +83,7 @@ pub fn mad(xs: &[f64]) -> Option<f64> {
 /// Quantile of f32 samples (confidence maps), computed in f64. Uses selection, O(n).
 pub fn quantile_f32(xs: &[f32], q: f64) -> Option<f32> {
     let mut v: Vec<f32> = xs.iter().copied().filter(|x| x.is_finite()).collect();
-    if v.is_empty() {
-        return None;
-    }
-    let pos = q.clamp(0.0, 1.0) * (v.len() - 1) as f64;
-    let lo = pos.floor() as usize;
-    let frac = pos - lo as f64;
+    let (lo, _, frac) = rank_position(v.len(), q)?;
     let (_, lo_val, upper) = v.select_nth_unstable_by(lo, |a, b| a.total_cmp(b));
     let lo_val = *lo_val as f64;
     let hi_val = if frac > 0.0 {
