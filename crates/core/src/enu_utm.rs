@@ -16,8 +16,11 @@ use crate::utm::{to_utm_in_zone, UtmZone};
 use crate::Vec3;
 use std::collections::HashMap;
 
-/// Edge of a lattice cube (m); nodes every half edge.
+/// Edge of a lattice cube (m).
 pub const CUBE: f64 = 64.0;
+
+/// Spacing of a cube's 3 × 3 × 3 nodes (m).
+const NODE_STEP: f64 = CUBE / 2.0;
 
 /// Largest disagreement with the exact conversion a cube may show at its check points (m).
 pub const MAX_CUBE_ERROR: f64 = 1e-7;
@@ -68,11 +71,10 @@ impl Patch {
     fn new(frame: &EnuFrame, zone: UtmZone, c: Cube) -> Option<Patch> {
         let corner = c.map(|i| i as f64 * CUBE);
         let node = |i: usize, j: usize, k: usize| {
-            let h = CUBE / 2.0;
             [
-                corner[0] + i as f64 * h,
-                corner[1] + j as f64 * h,
-                corner[2] + k as f64 * h,
+                corner[0] + i as f64 * NODE_STEP,
+                corner[1] + j as f64 * NODE_STEP,
+                corner[2] + k as f64 * NODE_STEP,
             ]
         };
         let centre = enu_to_utm_exact(frame, zone, &node(1, 1, 1));
@@ -100,8 +102,7 @@ impl Patch {
     }
 
     fn eval(&self, p: &[f64; 3]) -> [f64; 3] {
-        let h = CUBE / 2.0;
-        let [wx, wy, wz] = [0, 1, 2].map(|k| weights((p[k] - self.corner[k]) / h));
+        let [wx, wy, wz] = [0, 1, 2].map(|k| weights((p[k] - self.corner[k]) / NODE_STEP));
         let mut acc = [0.0; 3];
         for (n, d) in self.delta.iter().enumerate() {
             let w = wx[n % 3] * wy[(n / 3) % 3] * wz[n / 9];

@@ -32,11 +32,8 @@ impl ChunkStore {
 
     /// The views of chunk `id`'s artifact.
     pub fn views(&self, id: usize) -> Result<ChunkViews, String> {
-        {
-            let cache = self.cache.lock().expect("chunk cache lock");
-            if let Some((_, v)) = cache.iter().find(|(c, _)| *c == id) {
-                return Ok(v.clone());
-            }
+        if let Some(v) = self.cached(id) {
+            return Ok(v);
         }
         let art = ChunkArtifact::read(&self.path(id)).map_err(|e| e.to_string())?;
         let views: ChunkViews = Arc::new(art.views.into_iter().map(Arc::new).collect());
@@ -47,19 +44,19 @@ impl ChunkStore {
         }
         Ok(views)
     }
-}
 
-impl ChunkStore {
     /// The views' cameras (camera-to-world pose, intrinsics) of chunk `id`: from the cache
     /// when it holds the chunk, else from the artifact's camera tensors alone.
     pub fn cameras(&self, id: usize) -> Result<Vec<(Se3, Pinhole)>, String> {
-        {
-            let cache = self.cache.lock().expect("chunk cache lock");
-            if let Some((_, v)) = cache.iter().find(|(c, _)| *c == id) {
-                return Ok(v.iter().map(|v| (v.c2w, v.intrinsics)).collect());
-            }
+        if let Some(v) = self.cached(id) {
+            return Ok(v.iter().map(|v| (v.c2w, v.intrinsics)).collect());
         }
         ChunkArtifact::read_cameras(&self.path(id)).map_err(|e| e.to_string())
+    }
+
+    fn cached(&self, id: usize) -> Option<ChunkViews> {
+        let cache = self.cache.lock().expect("chunk cache lock");
+        cache.iter().find(|(c, _)| *c == id).map(|(_, v)| v.clone())
     }
 }
 
