@@ -11,32 +11,39 @@ pub const CONFIDENCE_DROP: f64 = 0.25;
 /// Pixels worth keeping: finite depth > 0 with finite confidence, and confidence at or above
 /// the `drop` quantile (numpy-linear) of the confidence over those valid pixels.
 pub fn confidence_mask(depth: &Map2, confidence: &Map2, drop: f64) -> Vec<bool> {
-    let valid: Vec<bool> = depth
+    let t = confidence_threshold(depth, confidence, drop);
+    confidence_mask_at(depth, confidence, t)
+}
+
+fn valid_pixel(z: f32, c: f32) -> bool {
+    z.is_finite() && z > 0.0 && c.is_finite()
+}
+
+/// The confidence below which [`confidence_mask`] drops a valid pixel (`None`: it drops
+/// none, for `drop` = 0 or a view without valid pixels).
+pub fn confidence_threshold(depth: &Map2, confidence: &Map2, drop: f64) -> Option<f32> {
+    if drop <= 0.0 {
+        return None;
+    }
+    let values: Vec<f32> = depth
         .data
         .iter()
         .zip(&confidence.data)
-        .map(|(&z, &c)| z.is_finite() && z > 0.0 && c.is_finite())
+        .filter(|&(&z, &c)| valid_pixel(z, c))
+        .map(|(_, &c)| c)
         .collect();
-    let values: Vec<f32> = confidence
+    crate::stats::quantile_f32(&values, drop)
+}
+
+/// [`confidence_mask`] with its threshold already known (from [`confidence_threshold`]).
+pub fn confidence_mask_at(depth: &Map2, confidence: &Map2, threshold: Option<f32>) -> Vec<bool> {
+    let t = threshold.unwrap_or(f32::NEG_INFINITY);
+    depth
         .data
         .iter()
-        .zip(&valid)
-        .filter(|(_, &ok)| ok)
-        .map(|(&c, _)| c)
-        .collect();
-    let threshold = if drop > 0.0 {
-        crate::stats::quantile_f32(&values, drop)
-    } else {
-        None
-    };
-    match threshold {
-        None => valid,
-        Some(t) => valid
-            .iter()
-            .zip(&confidence.data)
-            .map(|(&ok, &c)| ok && c >= t)
-            .collect(),
-    }
+        .zip(&confidence.data)
+        .map(|(&z, &c)| valid_pixel(z, c) && c >= t)
+        .collect()
 }
 
 /// Camera-frame direction of each pixel as `(x/z, y/z)`: per-pixel rays when a predictor

@@ -14,7 +14,6 @@
 use crate::geodesy::{EnuFrame, Geodetic};
 use crate::utm::{to_utm_in_zone, UtmZone};
 use crate::Vec3;
-use std::collections::HashMap;
 
 /// Edge of a lattice cube (m).
 pub const CUBE: f64 = 64.0;
@@ -102,15 +101,43 @@ impl Patch {
     }
 
     fn eval(&self, p: &[f64; 3]) -> [f64; 3] {
-        let [wx, wy, wz] = [0, 1, 2].map(|k| weights((p[k] - self.corner[k]) / NODE_STEP));
-        let mut acc = [0.0; 3];
+        let mut out = [[0.0; 3]];
+        self.eval_group::<1>(std::slice::from_ref(p), &mut out);
+        out[0]
+    }
+
+    /// Points of this cube into `out`, `GROUP` at a time.
+    fn eval_run(&self, points: &[[f64; 3]], out: &mut [[f64; 3]]) {
+        const GROUP: usize = 8;
+        let mut ps = points.chunks_exact(GROUP);
+        let mut os = out.chunks_exact_mut(GROUP);
+        for (p, o) in (&mut ps).zip(&mut os) {
+            self.eval_group::<GROUP>(p, o);
+        }
+        for (p, o) in ps.remainder().iter().zip(os.into_remainder()) {
+            *o = self.eval(p);
+        }
+    }
+
+    /// `G` points at once: each point's sum runs over the 27 nodes in the same order as for
+    /// one point (the same result to the bit), but the `G` sums are independent, so they
+    /// overlap instead of waiting on one chain of additions.
+    fn eval_group<const G: usize>(&self, points: &[[f64; 3]], out: &mut [[f64; 3]]) {
+        let w: [[[f64; 3]; 3]; G] = std::array::from_fn(|j| {
+            [0, 1, 2].map(|k| weights((points[j][k] - self.corner[k]) / NODE_STEP))
+        });
+        let mut acc = [[0.0f64; 3]; G];
         for (n, d) in self.delta.iter().enumerate() {
-            let w = wx[n % 3] * wy[(n / 3) % 3] * wz[n / 9];
-            for k in 0..3 {
-                acc[k] += w * d[k];
+            for (a, [wx, wy, wz]) in acc.iter_mut().zip(&w) {
+                let wn = wx[n % 3] * wy[(n / 3) % 3] * wz[n / 9];
+                for k in 0..3 {
+                    a[k] += wn * d[k];
+                }
             }
         }
-        [0, 1, 2].map(|k| self.centre[k] + acc[k])
+        for (o, a) in out.iter_mut().zip(&acc) {
+            *o = [0, 1, 2].map(|k| self.centre[k] + a[k]);
+        }
     }
 }
 
@@ -137,29 +164,65 @@ impl EnuToUtm {
     /// otherwise, and exact for a point outside the lattice or a cube that fails its check.
     /// Returns how many points were interpolated.
     pub fn convert_batch(&self, points: &[[f64; 3]], out: &mut [[f64; 3]]) -> usize {
-        let cubes: Vec<Option<Cube>> = points.iter().map(cube_of).collect();
-        let mut patches: HashMap<Cube, Option<Patch>> = HashMap::new();
         // Building a patch costs 31 exact conversions: worth it only when shared.
         let budget = points.len() / 256;
-        for c in cubes.iter().flatten() {
-            if !patches.contains_key(c) {
-                if patches.len() >= budget {
-                    patches.clear();
-                    break;
-                }
-                patches.insert(*c, Patch::new(&self.frame, self.zone, *c));
-            }
-        }
-        let mut interpolated = 0;
-        for ((o, p), c) in out.iter_mut().zip(points).zip(&cubes) {
-            let patch = c.and_then(|c| patches.get(&c)).and_then(Option::as_ref);
-            *o = match patch {
-                Some(patch) => {
-                    interpolated += 1;
-                    patch.eval(p)
-                }
-                None => self.exact(p),
+        // The batch's distinct cubes in order of first appearance, and per point the index of
+        // its cube among them. Consecutive points mostly share a cube, so the previous
+        // point's is tried first; the list is short (at most `budget`).
+        let mut cubes: Vec<Cube> = Vec::new();
+        let mut slot: Vec<Option<u32>> = Vec::with_capacity(points.len());
+        let mut last: Option<(Cube, u32)> = None;
+        let mut too_many = false;
+        for p in points {
+            let Some(c) = cube_of(p) else {
+                slot.push(None);
+                continue;
             };
+            let s = match last {
+                Some((lc, ls)) if lc == c => ls,
+                _ => match cubes.iter().position(|&k| k == c) {
+                    Some(s) => s as u32,
+                    None => {
+                        if cubes.len() >= budget {
+                            too_many = true;
+                            break;
+                        }
+                        cubes.push(c);
+                        (cubes.len() - 1) as u32
+                    }
+                },
+            };
+            last = Some((c, s));
+            slot.push(Some(s));
+        }
+        if too_many {
+            for (o, p) in out.iter_mut().zip(points) {
+                *o = self.exact(p);
+            }
+            return 0;
+        }
+        let patches: Vec<Option<Patch>> = cubes
+            .iter()
+            .map(|&c| Patch::new(&self.frame, self.zone, c))
+            .collect();
+        // Runs of points in one cube, each converted by its patch or exactly.
+        let mut interpolated = 0;
+        let mut start = 0;
+        for run in slot.chunk_by(|a, b| a == b) {
+            let end = start + run.len();
+            let (ps, os) = (&points[start..end], &mut out[start..end]);
+            match run[0].and_then(|s| patches[s as usize].as_ref()) {
+                Some(patch) => {
+                    patch.eval_run(ps, os);
+                    interpolated += run.len();
+                }
+                None => {
+                    for (o, p) in os.iter_mut().zip(ps) {
+                        *o = self.exact(p);
+                    }
+                }
+            }
+            start = end;
         }
         interpolated
     }
@@ -247,5 +310,40 @@ mod tests {
         let mut out = [[0.0; 3]; 2];
         assert_eq!(conv.convert_batch(&bad, &mut out), 0);
         assert!(out.iter().all(|o| o.iter().any(|v| !v.is_finite())));
+    }
+
+    #[test]
+    fn grouped_evaluation_is_the_single_point_sum_to_the_bit() {
+        let origin = Geodetic::new(48.9, 11.95, 500.0);
+        let frame = EnuFrame::new(origin);
+        let zone = UtmZone::for_position(48.9, 11.95);
+        let patch = Patch::new(&frame, zone, [3, -7, 1]).expect("a smooth cube");
+        // The sum written out for one point: nodes in order, weights multiplied x, y, z.
+        let one = |p: &[f64; 3]| {
+            let [wx, wy, wz] = [0, 1, 2].map(|k| weights((p[k] - patch.corner[k]) / NODE_STEP));
+            let mut acc = [0.0; 3];
+            for (n, d) in patch.delta.iter().enumerate() {
+                let w = wx[n % 3] * wy[(n / 3) % 3] * wz[n / 9];
+                for k in 0..3 {
+                    acc[k] += w * d[k];
+                }
+            }
+            [0, 1, 2].map(|k| patch.centre[k] + acc[k])
+        };
+        let pts: Vec<[f64; 3]> = survey(64.0, (64.0, 128.0), 1, 21)
+            .into_iter()
+            .map(|p| {
+                [
+                    192.0 + p[0].rem_euclid(64.0),
+                    -448.0 + p[1].rem_euclid(64.0),
+                    p[2],
+                ]
+            })
+            .collect();
+        let mut out = vec![[0.0; 3]; pts.len()];
+        patch.eval_run(&pts, &mut out);
+        for (p, o) in pts.iter().zip(&out) {
+            assert_eq!(o.map(f64::to_bits), one(p).map(f64::to_bits));
+        }
     }
 }

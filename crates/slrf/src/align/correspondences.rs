@@ -4,10 +4,11 @@
 //! at most a fixed number per view, then balanced on an XY grid so that one dense building
 //! block cannot dominate the fit.
 
-use geoff3d_core::depth_map::{confidence_mask, CONFIDENCE_DROP};
+use geoff3d_core::depth_map::{confidence_mask_at, CONFIDENCE_DROP};
 use geoff3d_core::rng::{choose_sorted, Rng};
 use geoff3d_core::{Sim3, Vec3};
 use geoff3d_io::chunk_artifact::ArtifactView;
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 /// Limits of the correspondence sampling.
@@ -39,8 +40,11 @@ impl Default for CorrespondenceSettings {
 pub struct SharedView<'a> {
     pub src: &'a ArtifactView,
     pub src_transform: &'a Sim3,
+    /// The view's confidence threshold at the settings' drop (`confidence_threshold`).
+    pub src_threshold: Option<f32>,
     pub dst: &'a ArtifactView,
     pub dst_transform: &'a Sim3,
+    pub dst_threshold: Option<f32>,
 }
 
 /// Pixel-to-pixel 3-D pairs `(src, dst)` of the shared views, sampled and balanced.
@@ -49,15 +53,27 @@ pub fn pixel_correspondences(
     s: &CorrespondenceSettings,
     rng: &mut Rng,
 ) -> (Vec<Vec3>, Vec<Vec3>) {
+    // The pixels confident on both sides, per view, in parallel (no random choice there);
+    // the sampling after it takes the views in order.
+    let confident: Vec<Option<Vec<usize>>> = views
+        .par_iter()
+        .map(|sv| {
+            if (sv.src.depth.width, sv.src.depth.height)
+                != (sv.dst.depth.width, sv.dst.depth.height)
+            {
+                return None;
+            }
+            let ms = confidence_mask_at(&sv.src.depth, &sv.src.confidence, sv.src_threshold);
+            let md = confidence_mask_at(&sv.dst.depth, &sv.dst.confidence, sv.dst_threshold);
+            Some((0..ms.len()).filter(|&i| ms[i] && md[i]).collect())
+        })
+        .collect();
     let mut src = Vec::new();
     let mut dst = Vec::new();
-    for sv in views {
-        if (sv.src.depth.width, sv.src.depth.height) != (sv.dst.depth.width, sv.dst.depth.height) {
+    for (sv, both) in views.iter().zip(confident) {
+        let Some(both) = both else {
             continue;
-        }
-        let ms = confidence_mask(&sv.src.depth, &sv.src.confidence, s.confidence_drop);
-        let md = confidence_mask(&sv.dst.depth, &sv.dst.confidence, s.confidence_drop);
-        let both: Vec<usize> = (0..ms.len()).filter(|&i| ms[i] && md[i]).collect();
+        };
         let w = sv.src.depth.width as usize;
         for k in choose_sorted(rng, both.len(), s.max_per_view) {
             let i = both[k];
@@ -172,16 +188,23 @@ mod tests {
             Vec3::new(5.0, 0.0, 1.0),
         );
         let ident = Sim3::identity();
-        let sv = [SharedView {
-            src: &a,
-            src_transform: &ident,
-            dst: &a,
-            dst_transform: &moved,
-        }];
         let s = CorrespondenceSettings {
             max_per_view: 1000,
             ..Default::default()
         };
+        let t = geoff3d_core::depth_map::confidence_threshold(
+            &a.depth,
+            &a.confidence,
+            s.confidence_drop,
+        );
+        let sv = [SharedView {
+            src: &a,
+            src_transform: &ident,
+            src_threshold: t,
+            dst: &a,
+            dst_transform: &moved,
+            dst_threshold: t,
+        }];
         let (src, dst) = pixel_correspondences(&sv, &s, &mut rng_for(3, Stage::EdgeAlign, 0));
         assert!(!src.is_empty() && src.len() <= 1000);
         for (p, q) in src.iter().zip(&dst) {

@@ -12,6 +12,7 @@ use geoff3d_core::rng::{rng_for, Stage};
 use geoff3d_core::{Sim3, Vec3};
 use geoff3d_io::chunk_artifact::ArtifactView;
 use hierarchy::MergeStep;
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::collections::HashMap;
 use std::sync::Arc;
@@ -23,11 +24,28 @@ pub struct ChunkViewRef {
     pub is_core: bool,
 }
 
-/// Source of the per-view predictions (the chunk store on disk, or memory in tests).
-pub trait ViewSource {
+/// Source of the per-view predictions (the chunk store on disk, or memory in tests); read
+/// from several threads at once.
+pub trait ViewSource: Sync {
     /// Prediction of the `pos`-th view of chunk `chunk`.
     fn view(&self, chunk: usize, pos: usize) -> Result<Arc<ArtifactView>, String>;
+
+    /// The confidence threshold of that view (`view`) at `drop`
+    /// ([`geoff3d_core::depth_map::confidence_threshold`]); a source may keep it for the
+    /// next pass that asks.
+    fn confidence_threshold(
+        &self,
+        _chunk: usize,
+        _pos: usize,
+        view: &ArtifactView,
+        drop: f64,
+    ) -> Option<f32> {
+        geoff3d_core::depth_map::confidence_threshold(&view.depth, &view.confidence, drop)
+    }
 }
+
+/// A fetched view and its confidence threshold.
+type Fetched = (Arc<ArtifactView>, Option<f32>);
 
 /// What one merge step did.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -112,15 +130,26 @@ pub fn post_align(
             .iter()
             .filter_map(|(view, &moved)| Some((moved, *a.get(view)?)))
             .collect();
-        // Read chunk by chunk (each chunk's artifact decoded once per step, whatever the
-        // store's cache holds), then use the views in the pairs' order.
+        // Read chunk by chunk, chunks in parallel (each chunk's artifact decoded once per
+        // step, whatever the store's cache holds), then use the views in the pairs' order.
         let mut wanted: Vec<(usize, usize)> = pairs.iter().flat_map(|&(m, a)| [m, a]).collect();
         wanted.sort_unstable();
         wanted.dedup();
-        let mut views = HashMap::with_capacity(wanted.len());
-        for (c, p) in wanted {
-            views.insert((c, p), source.view(c, p)?);
-        }
+        let by_chunk: Vec<&[(usize, usize)]> = wanted.chunk_by(|x, y| x.0 == y.0).collect();
+        let confidence_drop = corr.confidence_drop;
+        let fetched: Vec<Vec<((usize, usize), Fetched)>> = by_chunk
+            .par_iter()
+            .map(|refs| {
+                refs.iter()
+                    .map(|&(c, p)| {
+                        let v = source.view(c, p)?;
+                        let t = source.confidence_threshold(c, p, &v, confidence_drop);
+                        Ok(((c, p), (v, t)))
+                    })
+                    .collect::<Result<Vec<_>, String>>()
+            })
+            .collect::<Result<_, _>>()?;
+        let views: HashMap<(usize, usize), Fetched> = fetched.into_iter().flatten().collect();
         let loaded: Vec<_> = pairs
             .iter()
             .map(|&((mc, mp), (ac, ap))| {
@@ -131,11 +160,13 @@ pub fn post_align(
         record.shared_views = loaded.len();
         let shared: Vec<SharedView> = loaded
             .iter()
-            .map(|(mc, mv, ac, av)| SharedView {
+            .map(|(mc, (mv, mt), ac, (av, at))| SharedView {
                 src: mv,
                 src_transform: &transforms[*mc],
+                src_threshold: *mt,
                 dst: av,
                 dst_transform: &transforms[*ac],
+                dst_threshold: *at,
             })
             .collect();
         let mut rng = rng_for(seed, Stage::EdgeAlign, k as u64);

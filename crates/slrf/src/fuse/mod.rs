@@ -7,6 +7,7 @@ use serde::{Deserialize, Serialize};
 use std::collections::HashMap;
 use std::hash::{BuildHasherDefault, Hasher};
 
+mod column_index;
 pub mod tiles;
 
 /// What a voxel keeps of the points that fall into it.
@@ -72,6 +73,54 @@ struct Cell {
     /// Sum of the weights (weighted mean).
     w: f32,
     conf: f32,
+}
+
+impl Cell {
+    fn new(p: &[f64; 3], rgb: [u8; 3], conf: f32) -> Cell {
+        Cell {
+            p: p.map(|x| x as f32),
+            rgb: rgb.map(|c| c as f32),
+            w: conf.max(1e-6),
+            conf,
+        }
+    }
+
+    /// A further point in this voxel, by the keep rule.
+    fn merge(&mut self, keep: VoxelKeep, p: &[f64; 3], rgb: [u8; 3], conf: f32) {
+        match keep {
+            VoxelKeep::MostConfident => {
+                if conf > self.conf {
+                    *self = Cell::new(p, rgb, conf);
+                }
+            }
+            VoxelKeep::WeightedMean => {
+                let w = conf.max(1e-6);
+                // Running mean in f64: p ← p + w/(W + w)·(x − p).
+                let total = self.w as f64 + w as f64;
+                let f = w as f64 / total;
+                for k in 0..3 {
+                    self.p[k] = (self.p[k] as f64 + f * (p[k] - self.p[k] as f64)) as f32;
+                    let c = rgb[k] as f32 as f64;
+                    self.rgb[k] = (self.rgb[k] as f64 + f * (c - self.rgb[k] as f64)) as f32;
+                }
+                self.w = total as f32;
+                self.conf = self.conf.max(conf);
+            }
+        }
+    }
+}
+
+/// Appends cells, in their order, to a cloud with colours and confidence.
+fn append_cells(cells: Vec<Cell>, cloud: &mut PointCloud) {
+    let (Some(colors), Some(confidence)) = (cloud.colors.as_mut(), cloud.confidence.as_mut())
+    else {
+        unreachable!("fused clouds carry colours and confidence");
+    };
+    for c in cells {
+        cloud.points.push(c.p.map(|x| x as f64));
+        colors.push(c.rgb.map(|x| x.round().clamp(0.0, 255.0) as u8));
+        confidence.push(c.conf);
+    }
 }
 
 /// The sparse grid. Points are given in the scene frame; cells keep insertion order, so the
@@ -153,46 +202,14 @@ impl VoxelGrid {
         let Some(k) = key(&p, self.voxel) else {
             return false;
         };
-        let pf = p.map(|x| x as f32);
-        let rgbf = rgb.map(|c| c as f32);
-        let w = conf.max(1e-6);
         // One hash lookup whether the voxel is new or not.
         match self.index.entry(k) {
             std::collections::hash_map::Entry::Vacant(e) => {
                 e.insert(self.cells.len() as u32);
-                self.cells.push(Cell {
-                    p: pf,
-                    rgb: rgbf,
-                    w,
-                    conf,
-                });
+                self.cells.push(Cell::new(&p, rgb, conf));
             }
             std::collections::hash_map::Entry::Occupied(e) => {
-                let c = &mut self.cells[*e.get() as usize];
-                match self.keep {
-                    VoxelKeep::MostConfident => {
-                        if conf > c.conf {
-                            *c = Cell {
-                                p: pf,
-                                rgb: rgbf,
-                                w,
-                                conf,
-                            };
-                        }
-                    }
-                    VoxelKeep::WeightedMean => {
-                        // Running mean in f64: p ← p + w/(W + w)·(x − p).
-                        let total = c.w as f64 + w as f64;
-                        let f = w as f64 / total;
-                        for k in 0..3 {
-                            c.p[k] = (c.p[k] as f64 + f * (p[k] - c.p[k] as f64)) as f32;
-                            c.rgb[k] =
-                                (c.rgb[k] as f64 + f * (rgbf[k] as f64 - c.rgb[k] as f64)) as f32;
-                        }
-                        c.w = total as f32;
-                        c.conf = c.conf.max(conf);
-                    }
-                }
+                self.cells[*e.get() as usize].merge(self.keep, &p, rgb, conf);
             }
         }
         true
@@ -205,25 +222,12 @@ impl VoxelGrid {
         cloud
     }
 
-    /// Frees the voxel index (the grid takes no more points, its cells stay).
-    pub fn seal(&mut self) {
-        self.index = KeyMap::default();
-    }
-
     /// Appends the fused points, in first-touched order, to a cloud with colours and
-    /// confidence (the grid's memory goes before the cloud grows further).
+    /// confidence (the grid's index goes before the cloud grows further).
     pub fn append_to(self, cloud: &mut PointCloud) {
         let VoxelGrid { index, cells, .. } = self;
         drop(index);
-        let (Some(colors), Some(confidence)) = (cloud.colors.as_mut(), cloud.confidence.as_mut())
-        else {
-            unreachable!("fused clouds carry colours and confidence");
-        };
-        for c in cells {
-            cloud.points.push(c.p.map(|x| x as f64));
-            colors.push(c.rgb.map(|x| x.round().clamp(0.0, 255.0) as u8));
-            confidence.push(c.conf);
-        }
+        append_cells(cells, cloud);
     }
 }
 

@@ -7,7 +7,8 @@
 //! as separate tasks (`geoff3d run fuse`) whose outputs, concatenated band after band, are the
 //! cloud of the whole run.
 
-use super::{empty_fused_cloud, voxel_index, KeyHasher, VoxelGrid, VoxelKeep, VOXEL_RANGE};
+use super::column_index::{LocalVoxel, TileGrid};
+use super::{empty_fused_cloud, voxel_index, KeyHasher, VoxelKeep, VOXEL_RANGE};
 use geoff3d_io::ply::PointCloud;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -38,11 +39,25 @@ pub struct Tile {
 
 /// The tile of a point, `None` outside the grid's range.
 pub fn tile_of(p: &[f64; 3], voxel: f64) -> Option<Tile> {
-    let i = voxel_index(p, voxel)?;
-    Some(Tile {
+    Some(tile_and_voxel(&voxel_index(p, voxel)?).0)
+}
+
+/// A voxel's tile and its place in the tile.
+fn tile_and_voxel(i: &[i64; 3]) -> (Tile, LocalVoxel) {
+    let edge = (1i64 << TILE_SHIFT) - 1;
+    let tile = Tile {
         ty: i[1] >> TILE_SHIFT,
         tx: i[0] >> TILE_SHIFT,
-    })
+    };
+    let col = ((i[1] & edge) << TILE_SHIFT) | (i[0] & edge);
+    // |i[2]| < VOXEL_RANGE = 2^20: it fits an i32.
+    (
+        tile,
+        LocalVoxel {
+            col: col as u32,
+            z: i[2] as i32,
+        },
+    )
 }
 
 /// The tile row of a ground coordinate y (clamped to the grid's range), for bounds.
@@ -62,7 +77,7 @@ fn shard_of(t: Tile) -> usize {
     (h >> 40) as usize % SHARDS
 }
 
-type TileMap = HashMap<Tile, VoxelGrid, BuildHasherDefault<KeyHasher>>;
+type TileMap = HashMap<Tile, TileGrid, BuildHasherDefault<KeyHasher>>;
 
 /// The tiled grid. With `rows`, only points in tile rows `rows.0 .. rows.1` are fused (one
 /// band of a run fused as separate tasks); the others are not counted.
@@ -132,19 +147,20 @@ impl TiledGrid {
             .enumerate()
             .for_each(|(s, tiles)| {
                 // Consecutive points mostly share a tile: look it up only when it changes.
-                let mut current: Option<(Tile, &mut VoxelGrid)> = None;
+                let mut current: Option<(Tile, &mut TileGrid)> = None;
                 for (pts, (by_shard, _)) in views.iter().zip(&routed) {
                     for &i in &by_shard[s] {
-                        let (p, rgb, conf) = pts[i as usize];
-                        let t = tile_of(&p, voxel).expect("routed points are in range");
+                        let (p, rgb, conf) = &pts[i as usize];
+                        let index = voxel_index(p, voxel).expect("routed points are in range");
+                        let (t, local) = tile_and_voxel(&index);
                         if current.as_ref().map(|c| c.0) != Some(t) {
                             let grid = tiles
                                 .entry(t)
-                                .or_insert_with(|| VoxelGrid::new(voxel, keep));
+                                .or_insert_with(|| TileGrid::new(keep, 2 * TILE_SHIFT));
                             current = Some((t, grid));
                         }
                         if let Some((_, grid)) = current.as_mut() {
-                            grid.add(p, rgb, conf);
+                            grid.add(local, p, *rgb, *conf);
                         }
                     }
                 }
@@ -167,7 +183,7 @@ impl TiledGrid {
 
     /// The fused cloud of every tile, tiles in order.
     pub fn into_cloud(self) -> PointCloud {
-        let mut tiles: Vec<(Tile, VoxelGrid)> = self.shards.into_iter().flatten().collect();
+        let mut tiles: Vec<(Tile, TileGrid)> = self.shards.into_iter().flatten().collect();
         tiles.sort_unstable_by_key(|(t, _)| *t);
         // Every index goes before the output is allocated: only the cells and the output are
         // in memory at once, as with one grid.

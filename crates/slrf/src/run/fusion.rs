@@ -7,10 +7,11 @@
 use super::infer::{ChunkOutcome, ChunkStatus};
 use super::store::ChunkStore;
 use super::RunRequest;
+use crate::align::ViewSource;
 use crate::error::SlrfError;
 use crate::fuse::tiles::{tile_row, FusedPoint, TiledGrid, TILE_ROWS};
 use crate::fuse::FusionSettings;
-use geoff3d_core::depth_map::{confidence_mask, unproject_depth};
+use geoff3d_core::depth_map::{confidence_mask_at, confidence_threshold, unproject_depth};
 use geoff3d_core::{Sim3, Vec3};
 use geoff3d_io::chunk_artifact::ArtifactView;
 use geoff3d_io::ply::PointCloud;
@@ -51,9 +52,10 @@ pub fn voxel_size(s: &FusionSettings, outcomes: &[ChunkOutcome], notes: &mut Vec
     }
 }
 
-/// The pixels of a view that fusion keeps, unprojected in the chunk's frame.
-fn fused_pixels(v: &ArtifactView, drop: f64) -> Vec<(usize, Vec3)> {
-    let keep = confidence_mask(&v.depth, &v.confidence, drop);
+/// The pixels of a view that fusion keeps (its confidence threshold known), unprojected in
+/// the chunk's frame.
+fn fused_pixels(v: &ArtifactView, threshold: Option<f32>) -> Vec<(usize, Vec3)> {
+    let keep = confidence_mask_at(&v.depth, &v.confidence, threshold);
     unproject_depth(&v.c2w, &v.pixel_rays(), &v.depth, Some(&keep), 1)
 }
 
@@ -66,7 +68,7 @@ pub fn core_view_bounds(views: &[&ArtifactView], drop: f64) -> Vec<Option<Bounds
     views
         .par_iter()
         .map(|v| {
-            let pts = fused_pixels(v, drop);
+            let pts = fused_pixels(v, confidence_threshold(&v.depth, &v.confidence, drop));
             let mut b = [[f64::INFINITY; 3], [f64::NEG_INFINITY; 3]];
             for (_, p) in &pts {
                 for k in 0..3 {
@@ -166,7 +168,9 @@ fn chunk_points(
                 .image_path
                 .as_ref()
                 .and_then(|p| read_rgb_at(p, v.depth.width, v.depth.height).ok());
-            let pts: Vec<FusedPoint> = fused_pixels(v, req.settings.confidence_drop)
+            let drop = req.settings.confidence_drop;
+            let threshold = store.confidence_threshold(k, pos, v, drop);
+            let pts: Vec<FusedPoint> = fused_pixels(v, threshold)
                 .into_iter()
                 .map(|(pix, p)| {
                     let q = t.apply(&p);

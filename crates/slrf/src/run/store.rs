@@ -2,9 +2,10 @@
 //! alignment and fusion passes do not decode a chunk once per view.
 
 use crate::align::ViewSource;
+use geoff3d_core::depth_map::confidence_threshold;
 use geoff3d_core::{Pinhole, Se3};
 use geoff3d_io::chunk_artifact::{artifact_path, ArtifactView, ChunkArtifact};
-use std::collections::VecDeque;
+use std::collections::{HashMap, VecDeque};
 use std::path::PathBuf;
 use std::sync::{Arc, Mutex};
 
@@ -15,6 +16,9 @@ pub struct ChunkStore {
     dir: PathBuf,
     capacity: usize,
     cache: Mutex<VecDeque<(usize, ChunkViews)>>,
+    /// Confidence thresholds found so far, by chunk, view position and the drop's bits: the
+    /// alignment and the fusion mask the same views (a quantile over every pixel each time).
+    thresholds: Mutex<HashMap<(usize, usize, u64), Option<f32>>>,
 }
 
 impl ChunkStore {
@@ -23,6 +27,7 @@ impl ChunkStore {
             dir,
             capacity: capacity.max(1),
             cache: Mutex::new(VecDeque::new()),
+            thresholds: Mutex::new(HashMap::new()),
         }
     }
 
@@ -67,5 +72,26 @@ impl ViewSource for ChunkStore {
             .get(pos)
             .cloned()
             .ok_or_else(|| format!("chunk {chunk} has no view {pos}"))
+    }
+
+    /// Found once per view and drop (artifacts are only ever replaced by a new run, which
+    /// makes a new store).
+    fn confidence_threshold(
+        &self,
+        chunk: usize,
+        pos: usize,
+        view: &ArtifactView,
+        drop: f64,
+    ) -> Option<f32> {
+        let key = (chunk, pos, drop.to_bits());
+        if let Some(&t) = self.thresholds.lock().expect("threshold lock").get(&key) {
+            return t;
+        }
+        let t = confidence_threshold(&view.depth, &view.confidence, drop);
+        self.thresholds
+            .lock()
+            .expect("threshold lock")
+            .insert(key, t);
+        t
     }
 }
