@@ -69,13 +69,21 @@ pub fn choose_sorted(rng: &mut Rng, n: usize, max: usize) -> Vec<usize> {
     if n <= max {
         return (0..n).collect();
     }
-    // Partial Fisher–Yates: the first `max` slots end up a uniform sample.
-    let mut idx: Vec<usize> = (0..n).collect();
+    // Partial Fisher–Yates: the first `max` slots end up a uniform sample. The permutation is
+    // kept sparse (only the slots a swap touched differ from the identity), so a sample of a
+    // large cloud costs memory for the sample, not for all `n` indices.
+    let mut moved: std::collections::HashMap<usize, usize> =
+        std::collections::HashMap::with_capacity(2 * max);
+    let at = |moved: &std::collections::HashMap<usize, usize>, k: usize| {
+        moved.get(&k).copied().unwrap_or(k)
+    };
     for i in 0..max {
         let j = rng.gen_range(i..n);
-        idx.swap(i, j);
+        let (vi, vj) = (at(&moved, i), at(&moved, j));
+        moved.insert(i, vj);
+        moved.insert(j, vi);
     }
-    idx.truncate(max);
+    let mut idx: Vec<usize> = (0..max).map(|i| at(&moved, i)).collect();
     idx.sort_unstable();
     idx
 }
@@ -100,6 +108,31 @@ mod tests {
         let d: u64 = rng_for(7, Stage::Fusion, 3).gen();
         assert_ne!(a[0], c);
         assert_ne!(a[0], d);
+    }
+
+    #[test]
+    fn the_sparse_shuffle_draws_the_dense_ones_sample() {
+        // The partial Fisher–Yates over every index, written out, is the oracle.
+        for (n, max, seed) in [
+            (10, 3, 1),
+            (1_000, 999, 2),
+            (50_000, 700, 3),
+            (7, 7, 4),
+            (5, 0, 5),
+        ] {
+            let mut r = rng_for(seed, Stage::Fusion, 1);
+            let mut dense: Vec<usize> = (0..n).collect();
+            if n > max {
+                for i in 0..max {
+                    let j = r.gen_range(i..n);
+                    dense.swap(i, j);
+                }
+                dense.truncate(max);
+            }
+            dense.sort_unstable();
+            let sparse = choose_sorted(&mut rng_for(seed, Stage::Fusion, 1), n, max);
+            assert_eq!(sparse, dense, "n {n} max {max}");
+        }
     }
 
     #[test]

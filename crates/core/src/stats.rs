@@ -82,16 +82,27 @@ pub fn mad(xs: &[f64]) -> Option<f64> {
 
 /// Quantile of f32 samples (confidence maps), computed in f64. Uses selection, O(n).
 pub fn quantile_f32(xs: &[f32], q: f64) -> Option<f32> {
+    quantile_of_f32(xs, q).map(|x| x as f32)
+}
+
+/// Quantile of f32 samples in f64: the value [`quantile`] gives for the same samples widened
+/// to f64, without a widened copy (a depth map's median takes 2·10⁵ values).
+pub fn quantile_of_f32(xs: &[f32], q: f64) -> Option<f64> {
     let mut v: Vec<f32> = xs.iter().copied().filter(|x| x.is_finite()).collect();
     let (lo, _, frac) = rank_position(v.len(), q)?;
     let (_, lo_val, upper) = v.select_nth_unstable_by(lo, |a, b| a.total_cmp(b));
     let lo_val = *lo_val as f64;
+    // The next order statistic is the smallest of those above (total order, as the sort).
     let hi_val = if frac > 0.0 {
-        upper.iter().copied().fold(f32::INFINITY, f32::min) as f64
+        upper
+            .iter()
+            .copied()
+            .min_by(|a, b| a.total_cmp(b))
+            .map_or(lo_val, f64::from)
     } else {
         lo_val
     };
-    Some((lo_val + (hi_val - lo_val) * frac) as f32)
+    Some(lo_val + (hi_val - lo_val) * frac)
 }
 
 #[cfg(test)]
@@ -126,6 +137,15 @@ mod tests {
     }
 
     proptest! {
+        #[test]
+        fn f32_samples_give_the_quantile_of_their_widened_values(
+            xs in prop::collection::vec(prop_oneof![-1e3f32..1e3, 1e-3f32..1e2, Just(0.0f32), Just(-0.0f32), Just(f32::NAN), Just(1.5f32)], 0..300),
+            q in 0.0f64..=1.0,
+        ) {
+            let wide: Vec<f64> = xs.iter().map(|&x| x as f64).collect();
+            prop_assert_eq!(quantile_of_f32(&xs, q).map(f64::to_bits), quantile(&wide, q).map(f64::to_bits));
+        }
+
         #[test]
         fn f32_selection_agrees_with_sort(xs in prop::collection::vec(-1e3f32..1e3, 1..200), q in 0.0f64..1.0) {
             let as64: Vec<f64> = xs.iter().map(|&x| x as f64).collect();

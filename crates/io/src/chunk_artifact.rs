@@ -19,6 +19,7 @@ use geoff3d_core::predictor::{Map2, OutputFrame};
 use geoff3d_core::{Pinhole, Se3, Vec3};
 use safetensors::tensor::{Dtype, TensorView};
 use serde::{Deserialize, Serialize};
+use std::borrow::Cow;
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
@@ -89,13 +90,29 @@ pub fn artifact_path(chunks_dir: &Path, id: usize) -> PathBuf {
     chunks_dir.join(format!("chunk_{id:05}.safetensors"))
 }
 
-fn f32_bytes(xs: &[f32]) -> Vec<u8> {
-    xs.iter().flat_map(|x| x.to_le_bytes()).collect()
+/// The little-endian bytes of f32 values: the values' own memory on a little-endian machine
+/// (a chunk's maps are tens of megabytes, which a copy would double), converted elsewhere.
+fn f32_bytes(xs: &[f32]) -> Cow<'_, [u8]> {
+    #[cfg(target_endian = "little")]
+    {
+        // SAFETY: f32 has no padding and every byte of it is initialised; u8 needs no
+        // alignment; the slice borrows `xs` for its lifetime.
+        Cow::Borrowed(unsafe {
+            std::slice::from_raw_parts(xs.as_ptr().cast::<u8>(), std::mem::size_of_val(xs))
+        })
+    }
+    #[cfg(not(target_endian = "little"))]
+    {
+        Cow::Owned(xs.iter().flat_map(|x| x.to_le_bytes()).collect())
+    }
 }
 
-fn f64_bytes(xs: &[f64]) -> Vec<u8> {
-    xs.iter().flat_map(|x| x.to_le_bytes()).collect()
+fn f64_bytes(xs: &[f64]) -> Cow<'static, [u8]> {
+    Cow::Owned(xs.iter().flat_map(|x| x.to_le_bytes()).collect())
 }
+
+/// A tensor to serialise: name, shape, dtype and its bytes (borrowed where they can be).
+type OwnedTensor<'a> = (String, Vec<usize>, Dtype, Cow<'a, [u8]>);
 
 impl ChunkArtifact {
     /// Serialise to bytes (deterministic: tensors sorted by name, one metadata key).
@@ -107,7 +124,7 @@ impl ChunkArtifact {
                 self.views.len()
             ));
         }
-        let mut owned: Vec<(String, Vec<usize>, Dtype, Vec<u8>)> = Vec::new();
+        let mut owned: Vec<OwnedTensor<'_>> = Vec::new();
         let mut c2w = Vec::with_capacity(16 * self.views.len());
         let mut k = Vec::with_capacity(4 * self.views.len());
         for (i, (m, v)) in self.meta.views.iter().zip(&self.views).enumerate() {
@@ -130,12 +147,11 @@ impl ChunkArtifact {
                 if rays.len() != w * h {
                     return Err(format!("view {}: {} rays for {w}×{h}", m.name, rays.len()));
                 }
-                let flat: Vec<f32> = rays.iter().flat_map(|r| [r[0], r[1]]).collect();
                 owned.push((
                     format!("rays.{i}"),
                     vec![h, w, 2],
                     Dtype::F32,
-                    f32_bytes(&flat),
+                    f32_bytes(rays.as_flattened()),
                 ));
             }
             for row in v.c2w.to_rows() {
@@ -167,78 +183,23 @@ impl ChunkArtifact {
     }
 
     pub fn decode(bytes: &[u8], path: &Path) -> Result<ChunkArtifact> {
-        let bad = |m: String| IoError::format(path, format!("chunk artifact: {m}"));
-        let st = safetensors::SafeTensors::deserialize(bytes).map_err(|e| bad(e.to_string()))?;
-        let (_, header) =
-            safetensors::SafeTensors::read_metadata(bytes).map_err(|e| bad(e.to_string()))?;
-        let meta = parse_meta(
-            header
-                .metadata()
-                .as_ref()
-                .and_then(|m| m.get("geoff3d"))
-                .map(String::as_str),
-            &bad,
-        )?;
-        let tensor = |name: &str, dtype: Dtype, shape: &[usize]| -> Result<&[u8]> {
-            let t = st
-                .tensor(name)
-                .map_err(|_| bad(format!("tensor {name} is missing")))?;
-            if t.dtype() != dtype || t.shape() != shape {
-                return Err(bad(format!(
-                    "tensor {name} is {:?} {:?}, expected {dtype:?} {shape:?}",
-                    t.dtype(),
-                    t.shape()
-                )));
-            }
-            Ok(t.data())
-        };
-        // Straight from the file's bytes (one pass, no intermediate copy).
-        let as_f32 = |b: &[u8]| -> Vec<f32> {
-            b.chunks_exact(4)
-                .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
-                .collect()
-        };
-        let n = meta.views.len();
-        let c2w = f64_values(tensor("c2w", Dtype::F64, &[n, 4, 4])?);
-        let k = f64_values(tensor("intrinsics", Dtype::F64, &[n, 4])?);
-        let mut views = Vec::with_capacity(n);
-        for (i, m) in meta.views.iter().enumerate() {
-            let (w, h) = (m.width as usize, m.height as usize);
-            let map = |what: &str| -> Result<Map2> {
-                Ok(Map2 {
-                    width: m.width,
-                    height: m.height,
-                    data: as_f32(tensor(&format!("{what}.{i}"), Dtype::F32, &[h, w])?),
-                })
-            };
-            let rays_name = format!("rays.{i}");
-            let rays = if st.tensor(&rays_name).is_ok() {
-                let flat = as_f32(tensor(&rays_name, Dtype::F32, &[h, w, 2])?);
-                Some(flat.chunks_exact(2).map(|r| [r[0], r[1]]).collect())
-            } else {
-                None
-            };
-            views.push(ArtifactView {
-                c2w: pose_at(&c2w, i),
-                intrinsics: pinhole_at(&k, i, m),
-                depth: map("depth")?,
-                confidence: map("confidence")?,
-                rays,
-            });
-        }
+        let (meta, views) = decode_views(bytes, path, None)?;
         Ok(ChunkArtifact { meta, views })
     }
 
     pub fn read(path: &Path) -> Result<ChunkArtifact> {
-        let file = std::fs::File::open(path).map_err(|e| IoError::io(path, e))?;
-        // Mapped rather than read: decoding copies the maps out once, where a read copied the
-        // whole file into fresh (kernel-zeroed) memory first; a run reads every artifact
-        // several times.
-        // SAFETY: read-only map of a file this crate writes atomically (a new file renamed
-        // into place: an artifact is never rewritten or truncated in place); the map is
-        // dropped before this returns.
-        let map = unsafe { memmap2::Mmap::map(&file) }.map_err(|e| IoError::io(path, e))?;
-        Self::decode(&map, path)
+        let (meta, views) = read_mapped(path, None)?;
+        Ok(ChunkArtifact { meta, views })
+    }
+
+    /// The metadata and the views at `positions` (in that order) alone: the other views'
+    /// maps are not decoded (a merge step needs a few shared views of a chunk, fusion its
+    /// core views).
+    pub fn read_views(
+        path: &Path,
+        positions: &[usize],
+    ) -> Result<(ArtifactMeta, Vec<ArtifactView>)> {
+        read_mapped(path, Some(positions))
     }
 
     /// The metadata alone, from the safetensors header (the tensors are not read): enough to
@@ -290,6 +251,103 @@ impl ChunkArtifact {
             .map(|(i, m)| (pose_at(&c2w, i), pinhole_at(&k, i, m)))
             .collect())
     }
+}
+
+/// [`decode_views`] of a mapped file.
+fn read_mapped(
+    path: &Path,
+    positions: Option<&[usize]>,
+) -> Result<(ArtifactMeta, Vec<ArtifactView>)> {
+    let file = std::fs::File::open(path).map_err(|e| IoError::io(path, e))?;
+    // Mapped rather than read: decoding copies the maps out once, where a read copied the
+    // whole file into fresh (kernel-zeroed) memory first; a run reads every artifact several
+    // times, and often only a few of its views.
+    // SAFETY: read-only map of a file this crate writes atomically (a new file renamed into
+    // place: an artifact is never rewritten or truncated in place); the map is dropped before
+    // this returns.
+    let map = unsafe { memmap2::Mmap::map(&file) }.map_err(|e| IoError::io(path, e))?;
+    decode_views(&map, path, positions)
+}
+
+/// An artifact's metadata and its views at `positions` (every view for `None`), checked
+/// against the metadata's shapes.
+fn decode_views(
+    bytes: &[u8],
+    path: &Path,
+    positions: Option<&[usize]>,
+) -> Result<(ArtifactMeta, Vec<ArtifactView>)> {
+    let bad = |m: String| IoError::format(path, format!("chunk artifact: {m}"));
+    let st = safetensors::SafeTensors::deserialize(bytes).map_err(|e| bad(e.to_string()))?;
+    let (_, header) =
+        safetensors::SafeTensors::read_metadata(bytes).map_err(|e| bad(e.to_string()))?;
+    let meta = parse_meta(
+        header
+            .metadata()
+            .as_ref()
+            .and_then(|m| m.get("geoff3d"))
+            .map(String::as_str),
+        &bad,
+    )?;
+    let tensor = |name: &str, dtype: Dtype, shape: &[usize]| -> Result<&[u8]> {
+        let t = st
+            .tensor(name)
+            .map_err(|_| bad(format!("tensor {name} is missing")))?;
+        if t.dtype() != dtype || t.shape() != shape {
+            return Err(bad(format!(
+                "tensor {name} is {:?} {:?}, expected {dtype:?} {shape:?}",
+                t.dtype(),
+                t.shape()
+            )));
+        }
+        Ok(t.data())
+    };
+    // Straight from the file's bytes (one pass, no intermediate copy).
+    let as_f32 = |b: &[u8]| -> Vec<f32> {
+        b.chunks_exact(4)
+            .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+            .collect()
+    };
+    let n = meta.views.len();
+    let c2w = f64_values(tensor("c2w", Dtype::F64, &[n, 4, 4])?);
+    let k = f64_values(tensor("intrinsics", Dtype::F64, &[n, 4])?);
+    let all: Vec<usize>;
+    let positions = match positions {
+        Some(p) => p,
+        None => {
+            all = (0..n).collect();
+            &all
+        }
+    };
+    let mut views = Vec::with_capacity(positions.len());
+    for &i in positions {
+        let m = meta
+            .views
+            .get(i)
+            .ok_or_else(|| bad(format!("no view {i} (the chunk has {n})")))?;
+        let (w, h) = (m.width as usize, m.height as usize);
+        let map = |what: &str| -> Result<Map2> {
+            Ok(Map2 {
+                width: m.width,
+                height: m.height,
+                data: as_f32(tensor(&format!("{what}.{i}"), Dtype::F32, &[h, w])?),
+            })
+        };
+        let rays_name = format!("rays.{i}");
+        let rays = if st.tensor(&rays_name).is_ok() {
+            let flat = as_f32(tensor(&rays_name, Dtype::F32, &[h, w, 2])?);
+            Some(flat.chunks_exact(2).map(|r| [r[0], r[1]]).collect())
+        } else {
+            None
+        };
+        views.push(ArtifactView {
+            c2w: pose_at(&c2w, i),
+            intrinsics: pinhole_at(&k, i, m),
+            depth: map("depth")?,
+            confidence: map("confidence")?,
+            rays,
+        });
+    }
+    Ok((meta, views))
 }
 
 /// A safetensors file's JSON header, where its tensor data starts, and the open file.
@@ -426,6 +484,23 @@ mod tests {
         std::fs::write(&p, b"not an artifact at all").unwrap();
         assert!(ChunkArtifact::read_meta(&p).is_err());
         assert!(ChunkArtifact::read_cameras(&p).is_err());
+    }
+
+    #[test]
+    fn chosen_views_alone_are_the_same_views() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = artifact_path(dir.path(), 7);
+        let a = ChunkArtifact::example();
+        a.write(&p).unwrap();
+        let (meta, views) = ChunkArtifact::read_views(&p, &[1, 0, 1]).unwrap();
+        assert_eq!(meta, a.meta);
+        assert_eq!(
+            views,
+            vec![a.views[1].clone(), a.views[0].clone(), a.views[1].clone()]
+        );
+        assert!(ChunkArtifact::read_views(&p, &[]).unwrap().1.is_empty());
+        let e = ChunkArtifact::read_views(&p, &[2]).unwrap_err().to_string();
+        assert!(e.contains("no view 2") && e.contains("chunk_00007"), "{e}");
     }
 
     #[test]

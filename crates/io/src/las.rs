@@ -330,18 +330,39 @@ pub(crate) fn las_offsets(path: &Path, points: &[[f64; 3]]) -> Result<[f64; 3]> 
     Ok(offsets)
 }
 
-/// A point as a LAS record (8-bit colours spread over the 16-bit range).
-fn las_point(p: &[f64; 3], rgb: Option<[u8; 3]>) -> las::Point {
-    las::Point {
-        x: p[0],
-        y: p[1],
-        z: p[2],
-        color: rgb.map(|[r, g, b]| las::Color {
-            red: r as u16 * 257,
-            green: g as u16 * 257,
-            blue: b as u16 * 257,
-        }),
-        ..Default::default()
+/// The bytes of point records of format 0 (no colours) or 2 (colours): coordinates as
+/// integers of [`LAS_SCALE`] about `offsets` (rounded, as the `las` crate's transform does),
+/// 8-bit colours spread over the 16-bit range, every other field zero. Written directly: going
+/// through `las::Point` per point cost more than the conversion to UTM.
+fn las_records(
+    points: &[[f64; 3]],
+    colors: Option<&[[u8; 3]]>,
+    offsets: &[f64; 3],
+    out: &mut [u8],
+) {
+    let len = record_len(colors.is_some());
+    for (i, (record, p)) in out.chunks_exact_mut(len).zip(points).enumerate() {
+        for k in 0..3 {
+            // In range: `las_offsets` refused extents an i32 cannot hold.
+            let q = ((p[k] - offsets[k]) / LAS_SCALE).round() as i32;
+            record[4 * k..4 * k + 4].copy_from_slice(&q.to_le_bytes());
+        }
+        // Intensity, the two flag bytes, scan angle, user data, point source: zero.
+        record[12..20].fill(0);
+        if let Some(c) = colors {
+            for (k, &v) in c[i].iter().enumerate() {
+                record[20 + 2 * k..22 + 2 * k].copy_from_slice(&(u16::from(v) * 257).to_le_bytes());
+            }
+        }
+    }
+}
+
+/// Bytes of a format 0 (20) or format 2 (26: with RGB) point record.
+fn record_len(with_colors: bool) -> usize {
+    if with_colors {
+        26
+    } else {
+        20
     }
 }
 
@@ -402,25 +423,18 @@ fn write_las_in_slabs(
     // Slabs of whole LAZ chunks, encoded in parallel and handed to the compressor at once: it
     // compresses a slab's chunks in parallel (point by point, it had one chunk at a time).
     let builder = las::PointDataBuilder::new().for_header(writer.header());
+    let len = record_len(colors.is_some());
     for (s, slab) in points.chunks(slab_points).enumerate() {
-        let encoded: Vec<las::PointData> = slab
-            .par_chunks(LAZ_CHUNK_POINTS)
+        let mut bytes = vec![0u8; slab.len() * len];
+        bytes
+            .par_chunks_mut(LAZ_CHUNK_POINTS * len)
+            .zip(slab.par_chunks(LAZ_CHUNK_POINTS))
             .enumerate()
-            .map(|(c, part)| {
+            .for_each(|(c, (out, part))| {
                 let first = s * slab_points + c * LAZ_CHUNK_POINTS;
-                builder.clone().build_from_points(
-                    part.iter()
-                        .enumerate()
-                        .map(|(j, p)| las_point(p, colors.map(|c| c[first + j]))),
-                )
-            })
-            .collect::<std::result::Result<_, _>>()
-            .map_err(|e| las_err(path, e))?;
-        let bytes = encoded
-            .iter()
-            .flat_map(|d| d.raw_bytes())
-            .copied()
-            .collect();
+                let colors = colors.map(|all| &all[first..first + part.len()]);
+                las_records(part, colors, &offsets, out);
+            });
         let data = builder
             .clone()
             .build_from_bytes(bytes)
@@ -688,6 +702,63 @@ mod tests {
             ..ok
         };
         assert!(write_las_utm(&path, &mismatched, origin).is_err());
+    }
+
+    #[test]
+    fn records_are_the_las_crates_bytes() {
+        // The las crate's own point encoding is the oracle, with and without colours, on
+        // coordinates either side of the offsets and on exact half millimetres.
+        let offsets = [396_000.0, 5_001_000.0, 240.0];
+        let points: Vec<[f64; 3]> = (0..2_000)
+            .map(|i| {
+                let f = i as f64;
+                [
+                    offsets[0] + (f * 0.3711).sin() * 900.0,
+                    offsets[1] - f * 0.0005,
+                    offsets[2] + (f * 0.7).cos() * 30.0 - 0.0015 * (i % 3) as f64,
+                ]
+            })
+            .collect();
+        let colors: Vec<[u8; 3]> = (0..points.len())
+            .map(|i| [i as u8, 255 - (i / 8) as u8, (i % 2) as u8 * 255])
+            .collect();
+        let transforms = las::Vector {
+            x: las::Transform {
+                scale: LAS_SCALE,
+                offset: offsets[0],
+            },
+            y: las::Transform {
+                scale: LAS_SCALE,
+                offset: offsets[1],
+            },
+            z: las::Transform {
+                scale: LAS_SCALE,
+                offset: offsets[2],
+            },
+        };
+        for with_colors in [false, true] {
+            let format = las::point::Format::new(if with_colors { 2 } else { 0 }).unwrap();
+            let c = with_colors.then_some(&colors[..]);
+            let mut expected = Vec::new();
+            for (i, p) in points.iter().enumerate() {
+                let point = las::Point {
+                    x: p[0],
+                    y: p[1],
+                    z: p[2],
+                    color: c.map(|c| las::Color {
+                        red: c[i][0] as u16 * 257,
+                        green: c[i][1] as u16 * 257,
+                        blue: c[i][2] as u16 * 257,
+                    }),
+                    ..Default::default()
+                };
+                let raw = point.into_raw(&transforms).unwrap();
+                raw.write_to(&mut expected, &format).unwrap();
+            }
+            let mut ours = vec![0xAA; points.len() * record_len(with_colors)];
+            las_records(&points, c, &offsets, &mut ours);
+            assert_eq!(ours, expected, "colours {with_colors}");
+        }
     }
 
     #[test]

@@ -7,8 +7,7 @@
 //! hash map, so no lookup scans more than a window whatever the points. Cells keep insertion
 //! order, as in [`super::VoxelGrid`].
 
-use super::{append_cells, Cell, KeyHasher, VoxelKeep};
-use geoff3d_io::ply::PointCloud;
+use super::{Cell, CloudParts, KeyHasher, VoxelKeep};
 use std::collections::HashMap;
 use std::hash::BuildHasherDefault;
 
@@ -42,6 +41,11 @@ const MAX_LOAD: f64 = 0.5;
 /// Slots from its home within which a voxel is kept in the table.
 const WINDOW: usize = 16;
 
+/// log2 of the slots per column a tile starts with: four, as a surface seen from above fills
+/// a few voxels per column; a dense tile then grows twice fewer (each growth moves every
+/// voxel), a sparse one holds 12 bytes × 4 per column (768 KB for a tile of 128 × 128).
+const INITIAL_DEPTH_BITS: u32 = 2;
+
 type Overflow = HashMap<u64, u32, BuildHasherDefault<KeyHasher>>;
 
 fn overflow_key(v: LocalVoxel) -> u64 {
@@ -73,8 +77,8 @@ impl TileGrid {
         TileGrid {
             keep,
             column_bits,
-            depth_bits: 0,
-            slots: vec![EMPTY_SLOT; 1 << column_bits],
+            depth_bits: INITIAL_DEPTH_BITS,
+            slots: vec![EMPTY_SLOT; 1 << (column_bits + INITIAL_DEPTH_BITS)],
             overflow: Overflow::default(),
             cells: Vec::new(),
             n_in: 0,
@@ -185,9 +189,9 @@ impl TileGrid {
         self.overflow = Overflow::default();
     }
 
-    /// Appends the tile's points, in first-touched order, to a fused cloud.
-    pub fn append_to(self, cloud: &mut PointCloud) {
-        append_cells(self.cells, cloud);
+    /// Writes the tile's points, in first-touched order, into `out` (room for [`Self::len`]).
+    pub(crate) fn write_into(&self, out: CloudParts<'_>) {
+        out.write(&self.cells);
     }
 }
 
@@ -198,7 +202,7 @@ fn cell_index(n: usize) -> u32 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::fuse::{empty_fused_cloud, VoxelGrid};
+    use crate::fuse::{zeroed_fused_cloud, VoxelGrid};
 
     #[test]
     fn the_same_cells_as_the_hash_grid_through_every_growth() {
@@ -231,12 +235,12 @@ mod tests {
                 );
                 grid.add(p, rgb, conf);
             }
-            assert!(tile.depth_bits >= 2, "grew");
+            assert!(tile.depth_bits >= INITIAL_DEPTH_BITS + 2, "grew");
             assert!(!tile.overflow.is_empty(), "tall columns overflowed");
             assert_eq!(tile.n_input(), grid.n_input());
             tile.seal();
-            let mut a = empty_fused_cloud(tile.len());
-            tile.append_to(&mut a);
+            let mut a = zeroed_fused_cloud(tile.len());
+            tile.write_into(CloudParts::of(&mut a));
             assert_eq!(a, grid.into_cloud(), "{keep:?}");
         }
     }

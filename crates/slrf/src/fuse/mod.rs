@@ -110,16 +110,54 @@ impl Cell {
     }
 }
 
-/// Appends cells, in their order, to a cloud with colours and confidence.
-fn append_cells(cells: Vec<Cell>, cloud: &mut PointCloud) {
-    let (Some(colors), Some(confidence)) = (cloud.colors.as_mut(), cloud.confidence.as_mut())
-    else {
-        unreachable!("fused clouds carry colours and confidence");
-    };
-    for c in cells {
-        cloud.points.push(c.p.map(|x| x as f64));
-        colors.push(c.rgb.map(|x| x.round().clamp(0.0, 255.0) as u8));
-        confidence.push(c.conf);
+/// A run of a fused cloud's points (positions, colours, confidence) to fill with cells.
+pub(crate) struct CloudParts<'a> {
+    points: &'a mut [[f64; 3]],
+    colors: &'a mut [[u8; 3]],
+    confidence: &'a mut [f32],
+}
+
+impl<'a> CloudParts<'a> {
+    /// Every point of a cloud with colours and confidence ([`zeroed_fused_cloud`]).
+    pub(crate) fn of(cloud: &'a mut PointCloud) -> Self {
+        let (Some(colors), Some(confidence)) = (cloud.colors.as_mut(), cloud.confidence.as_mut())
+        else {
+            unreachable!("fused clouds carry colours and confidence");
+        };
+        CloudParts {
+            points: &mut cloud.points,
+            colors,
+            confidence,
+        }
+    }
+
+    /// The first `n` points and the rest.
+    pub(crate) fn split_at(self, n: usize) -> (Self, Self) {
+        let (p0, p1) = self.points.split_at_mut(n);
+        let (c0, c1) = self.colors.split_at_mut(n);
+        let (f0, f1) = self.confidence.split_at_mut(n);
+        (
+            CloudParts {
+                points: p0,
+                colors: c0,
+                confidence: f0,
+            },
+            CloudParts {
+                points: p1,
+                colors: c1,
+                confidence: f1,
+            },
+        )
+    }
+
+    /// Writes `cells`, in their order, as these points (as many as there are cells).
+    fn write(self, cells: &[Cell]) {
+        debug_assert_eq!(cells.len(), self.points.len());
+        for (k, c) in cells.iter().enumerate() {
+            self.points[k] = c.p.map(|x| x as f64);
+            self.colors[k] = c.rgb.map(|x| x.round().clamp(0.0, 255.0) as u8);
+            self.confidence[k] = c.conf;
+        }
     }
 }
 
@@ -215,19 +253,14 @@ impl VoxelGrid {
         true
     }
 
-    /// The fused cloud, one point per occupied voxel in first-touched order.
+    /// The fused cloud, one point per occupied voxel in first-touched order (the index goes
+    /// before the cloud is allocated).
     pub fn into_cloud(self) -> PointCloud {
-        let mut cloud = empty_fused_cloud(self.len());
-        self.append_to(&mut cloud);
-        cloud
-    }
-
-    /// Appends the fused points, in first-touched order, to a cloud with colours and
-    /// confidence (the grid's index goes before the cloud grows further).
-    pub fn append_to(self, cloud: &mut PointCloud) {
         let VoxelGrid { index, cells, .. } = self;
         drop(index);
-        append_cells(cells, cloud);
+        let mut cloud = zeroed_fused_cloud(cells.len());
+        CloudParts::of(&mut cloud).write(&cells);
+        cloud
     }
 }
 
@@ -237,6 +270,17 @@ pub fn empty_fused_cloud(n: usize) -> PointCloud {
         points: Vec::with_capacity(n),
         colors: Some(Vec::with_capacity(n)),
         confidence: Some(Vec::with_capacity(n)),
+        normals: None,
+    }
+}
+
+/// A cloud of `n` points with colours and confidence, all zero, to be filled through
+/// [`CloudParts`] (zeroed memory comes from the kernel as it is touched: no pass to clear it).
+pub(crate) fn zeroed_fused_cloud(n: usize) -> PointCloud {
+    PointCloud {
+        points: vec![[0.0; 3]; n],
+        colors: Some(vec![[0; 3]; n]),
+        confidence: Some(vec![0.0; n]),
         normals: None,
     }
 }

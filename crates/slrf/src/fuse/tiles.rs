@@ -8,7 +8,10 @@
 //! cloud of the whole run.
 
 use super::column_index::{LocalVoxel, TileGrid};
-use super::{empty_fused_cloud, voxel_index, KeyHasher, VoxelKeep, VOXEL_RANGE};
+use super::{
+    empty_fused_cloud, voxel_index, zeroed_fused_cloud, CloudParts, KeyHasher, VoxelKeep,
+    VOXEL_RANGE,
+};
 use geoff3d_io::ply::PointCloud;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -191,10 +194,20 @@ impl TiledGrid {
             grid.seal();
         }
         geoff3d_core::allocator::release_freed_memory();
-        let mut cloud = empty_fused_cloud(tiles.iter().map(|(_, g)| g.len()).sum());
-        for (_, grid) in tiles {
-            grid.append_to(&mut cloud);
+        let mut cloud = zeroed_fused_cloud(tiles.iter().map(|(_, g)| g.len()).sum());
+        // Each tile's run of the output, in tile order; the tiles fill them in parallel.
+        let mut rest = CloudParts::of(&mut cloud);
+        let mut runs = Vec::with_capacity(tiles.len());
+        for (_, grid) in &tiles {
+            let (run, tail) = rest.split_at(grid.len());
+            runs.push(run);
+            rest = tail;
         }
+        tiles
+            .par_iter()
+            .zip(runs)
+            .for_each(|((_, grid), run)| grid.write_into(run));
+        drop(tiles);
         geoff3d_core::allocator::release_freed_memory();
         cloud
     }

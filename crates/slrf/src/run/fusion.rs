@@ -11,7 +11,7 @@ use crate::align::ViewSource;
 use crate::error::SlrfError;
 use crate::fuse::tiles::{tile_row, FusedPoint, TiledGrid, TILE_ROWS};
 use crate::fuse::FusionSettings;
-use geoff3d_core::depth_map::{confidence_mask_at, confidence_threshold, unproject_depth};
+use geoff3d_core::depth_map::{confidence_mask_at, unproject_depth};
 use geoff3d_core::{Sim3, Vec3};
 use geoff3d_io::chunk_artifact::ArtifactView;
 use geoff3d_io::ply::PointCloud;
@@ -62,13 +62,13 @@ fn fused_pixels(v: &ArtifactView, threshold: Option<f32>) -> Vec<(usize, Vec3)> 
 /// A box: min and max corners.
 pub type Bounds = [[f64; 3]; 2];
 
-/// Per core view, the box (chunk frame) of the points fusion takes from it; `None` for a view
-/// with none.
-pub fn core_view_bounds(views: &[&ArtifactView], drop: f64) -> Vec<Option<Bounds>> {
+/// Per core view (with its confidence threshold), the box (chunk frame) of the points fusion
+/// takes from it; `None` for a view with none.
+pub fn core_view_bounds(views: &[(&ArtifactView, Option<f32>)]) -> Vec<Option<Bounds>> {
     views
         .par_iter()
-        .map(|v| {
-            let pts = fused_pixels(v, confidence_threshold(&v.depth, &v.confidence, drop));
+        .map(|&(v, threshold)| {
+            let pts = fused_pixels(v, threshold);
             let mut b = [[f64::INFINITY; 3], [f64::NEG_INFINITY; 3]];
             for (_, p) in &pts {
                 for k in 0..3 {
@@ -148,22 +148,25 @@ fn chunk_points(
     reads: &(dyn Fn(usize) -> bool + Sync),
 ) -> Result<Vec<(Vec<FusedPoint>, bool)>, SlrfError> {
     let c = &req.plan.chunks[k];
-    let views = store.views(k).map_err(SlrfError::Run)?;
-    let core: Vec<(usize, usize)> = c
+    // The core views fusion reads (in core order), the others not decoded at all.
+    let core: Vec<(usize, usize, usize)> = c
         .all_views()
         .into_iter()
         .enumerate()
         .filter(|(_, i)| c.core_views.contains(i))
-        .collect();
-    Ok(core
-        .par_iter()
         .enumerate()
-        .map(|(nth, &(pos, i))| {
-            if !reads(nth) {
-                // None of its points can fall in the band being fused.
-                return (Vec::new(), false);
-            }
-            let v = &views[pos];
+        .filter(|&(nth, _)| reads(nth))
+        .map(|(nth, (pos, i))| (nth, pos, i))
+        .collect();
+    let positions: Vec<usize> = core.iter().map(|&(_, pos, _)| pos).collect();
+    let views = store.views_at(k, &positions).map_err(SlrfError::Run)?;
+    let n_core = c.core_views.len();
+    let mut per_core: Vec<(Vec<FusedPoint>, bool)> =
+        (0..n_core).map(|_| (Vec::new(), false)).collect();
+    let fused: Vec<(usize, (Vec<FusedPoint>, bool))> = core
+        .par_iter()
+        .zip(&views)
+        .map(|(&(nth, pos, i), v)| {
             let rgb = req.scene.views[i]
                 .image_path
                 .as_ref()
@@ -183,9 +186,14 @@ fn chunk_points(
                 .collect();
             // Only a view with points has grey points to report.
             let grey = rgb.is_none() && !pts.is_empty();
-            (pts, grey)
+            (nth, (pts, grey))
         })
-        .collect())
+        .collect();
+    // A view none of whose points can fall in the band being fused stays empty.
+    for (nth, points) in fused {
+        per_core[nth] = points;
+    }
+    Ok(per_core)
 }
 
 /// Streams the points of `chunks` (in this order) into `grid`; returns, per chunk and core

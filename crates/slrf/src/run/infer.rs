@@ -13,9 +13,9 @@ use crate::align::estimate::{Estimate, Estimator};
 use crate::align::leaf_align;
 use crate::plan::{Plan, PlanChunk};
 use geoff3d_core::camera::working_size;
-use geoff3d_core::depth_map::confidence_mask;
+use geoff3d_core::depth_map::{confidence_mask_at, confidence_threshold};
 use geoff3d_core::predictor::{Capabilities, ChunkInput, ChunkView, Map2, OutputFrame, Predictor};
-use geoff3d_core::stats::median;
+use geoff3d_core::stats::{median, quantile_of_f32};
 use geoff3d_core::{Pinhole, Vec3};
 use geoff3d_io::chunk_artifact::{
     ArtifactMeta, ArtifactView, ArtifactViewMeta, ChunkArtifact, ARTIFACT_VERSION,
@@ -51,11 +51,37 @@ pub struct ChunkRecord {
     /// takes from it, so that a fusion band reads only the chunks and views that reach it.
     #[serde(default)]
     pub core_view_bounds: Option<Vec<Option<super::fusion::Bounds>>>,
+    /// Every view's confidence threshold at the run's drop, found at inference so that the
+    /// depth cache, the alignment and the fusion do not each find it again (absent in older
+    /// artifacts).
+    #[serde(default)]
+    pub confidence_thresholds: Option<RecordedThresholds>,
     /// Seconds of the predictor call in this process (not stored in the artifact, so that an
     /// artifact written twice is byte-identical; 0 for a chunk read back).
     #[serde(skip)]
     pub predict_seconds: f64,
     pub attempts: usize,
+}
+
+/// The confidence thresholds ([`confidence_threshold`]) of a chunk's views, in input order,
+/// at one drop.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RecordedThresholds {
+    pub drop: f64,
+    pub per_view: Vec<Option<f32>>,
+}
+
+impl ChunkRecord {
+    /// View `pos`'s confidence threshold at `drop`: the recorded one when it was recorded at
+    /// that drop, else found from the view's maps.
+    pub fn confidence_threshold(&self, pos: usize, view: &ArtifactView, drop: f64) -> Option<f32> {
+        match &self.confidence_thresholds {
+            Some(r) if r.drop.to_bits() == drop.to_bits() && pos < r.per_view.len() => {
+                r.per_view[pos]
+            }
+            _ => confidence_threshold(&view.depth, &view.confidence, drop),
+        }
+    }
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -268,21 +294,28 @@ impl InferContext<'_> {
             self.settings.seed,
             chunk.id,
         );
-        let core: Vec<&ArtifactView> = pred
+        let drop = self.settings.confidence_drop;
+        let thresholds: Vec<Option<f32>> = pred
+            .par_iter()
+            .map(|v| confidence_threshold(&v.depth, &v.confidence, drop))
+            .collect();
+        let core: Vec<(&ArtifactView, Option<f32>)> = pred
             .iter()
+            .zip(&thresholds)
             .zip(&input.views)
             .filter(|(_, v)| v.is_core)
-            .map(|(p, _)| p)
+            .map(|((p, &t), _)| (p, t))
             .collect();
         let record = ChunkRecord {
             leaf,
             median_gsd: median_gsd(&pred),
             depth_priors: n_depth,
             intrinsics_prior: with_k,
-            core_view_bounds: Some(super::fusion::core_view_bounds(
-                &core,
-                self.settings.confidence_drop,
-            )),
+            core_view_bounds: Some(super::fusion::core_view_bounds(&core)),
+            confidence_thresholds: Some(RecordedThresholds {
+                drop,
+                per_view: thresholds,
+            }),
             predict_seconds: 0.0,
             attempts,
         };
@@ -382,14 +415,8 @@ fn median_gsd(views: &[ArtifactView]) -> Option<f64> {
     let per_view: Vec<f64> = views
         .par_iter()
         .filter_map(|v| {
-            let d: Vec<f64> = v
-                .depth
-                .data
-                .iter()
-                .filter(|z| **z > 0.0)
-                .map(|&z| z as f64)
-                .collect();
-            Some(median(&d)? / v.intrinsics.fx)
+            let d: Vec<f32> = v.depth.data.iter().copied().filter(|&z| z > 0.0).collect();
+            Some(quantile_of_f32(&d, 0.5)? / v.intrinsics.fx)
         })
         .collect();
     median(&per_view)
@@ -612,8 +639,10 @@ fn chunk_update(state: &InferState, a: &ChunkArtifact, r: &ChunkRecord, drop: f6
         let maps: Vec<Map2> = a
             .views
             .par_iter()
-            .map(|v| {
-                let keep = confidence_mask(&v.depth, &v.confidence, drop);
+            .enumerate()
+            .map(|(pos, v)| {
+                let threshold = r.confidence_threshold(pos, v, drop);
+                let keep = confidence_mask_at(&v.depth, &v.confidence, threshold);
                 let data = v
                     .depth
                     .data

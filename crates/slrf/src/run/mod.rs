@@ -472,7 +472,7 @@ pub(crate) fn run_until_aligned(
     }
 
     progress(&Progress::Stage("alignment"));
-    let store = ChunkStore::new(chunks_dir.clone(), 6);
+    let store = ChunkStore::new(chunks_dir.clone());
     let t0 = Instant::now();
     let aligned = align_chunks(req, &inferred.outcomes, &store)?;
     timings.alignment = t0.elapsed().as_secs_f64();

@@ -67,26 +67,37 @@ impl Normalisation {
         // Per-pixel rays only when the point map is not the pinhole unprojection of the depth.
         let rays = if p.points.len() == n {
             let w2c = c2w.inverse();
-            let mut rays = Vec::with_capacity(n);
-            let mut off_pinhole = false;
-            for v in 0..h {
-                for u in 0..w {
-                    let i = (v * w + u) as usize;
-                    let q = p.points[i];
-                    let world = self.backward(&Vec3::new(q[0] as f64, q[1] as f64, q[2] as f64));
-                    let cam = w2c.apply(&world);
-                    if depth.data[i] > 0.0 && cam.z > 0.0 && cam.iter().all(|x| x.is_finite()) {
-                        let (rx, ry) = (cam.x / cam.z, cam.y / cam.z);
-                        let pin = p.intrinsics.pixel_ray(u, v);
-                        off_pinhole |= (rx - pin.x).abs().max((ry - pin.y).abs()) > RAY_TOLERANCE;
-                        rays.push([rx as f32, ry as f32]);
-                    } else {
-                        let pin = p.intrinsics.pixel_ray(u, v);
-                        rays.push([pin.x as f32, pin.y as f32]);
-                    }
-                }
-            }
-            off_pinhole.then_some(rays)
+            let (w, h) = (w as usize, h as usize);
+            // The pinhole's rays by column and by row: the values of `pixel_ray`, found once.
+            let pin_x: Vec<f64> = (0..w as u32)
+                .map(|u| p.intrinsics.pixel_ray(u, 0).x)
+                .collect();
+            let pin_y: Vec<f64> = (0..h as u32)
+                .map(|v| p.intrinsics.pixel_ray(0, v).y)
+                .collect();
+            // The ray of pixel `i`'s predicted point, where it has one (valid depth, in front).
+            let predicted_ray = |i: usize| -> Option<(f64, f64)> {
+                let q = p.points[i];
+                let world = self.backward(&Vec3::new(q[0] as f64, q[1] as f64, q[2] as f64));
+                let cam = w2c.apply(&world);
+                (depth.data[i] > 0.0 && cam.z > 0.0 && cam.iter().all(|x| x.is_finite()))
+                    .then(|| (cam.x / cam.z, cam.y / cam.z))
+            };
+            // First only whether any ray leaves the pinhole's (none, for most predictors: then
+            // nothing is stored), then the rays.
+            let off_pinhole = (0..n).any(|i| {
+                predicted_ray(i).is_some_and(|(rx, ry)| {
+                    (rx - pin_x[i % w]).abs().max((ry - pin_y[i / w]).abs()) > RAY_TOLERANCE
+                })
+            });
+            off_pinhole.then(|| {
+                (0..n)
+                    .map(|i| {
+                        let (rx, ry) = predicted_ray(i).unwrap_or((pin_x[i % w], pin_y[i / w]));
+                        [rx as f32, ry as f32]
+                    })
+                    .collect()
+            })
         } else {
             None
         };
@@ -113,5 +124,66 @@ mod tests {
         let p = Vec3::new(1.0, 2.0, 3.0);
         assert!((n.backward(&n.forward(&p)) - p).norm() < 1e-15);
         assert_eq!(Normalisation::from_priors(&[p, p]).scale, 1.0);
+    }
+
+    #[test]
+    fn rays_are_kept_only_for_a_point_map_off_the_pinhole() {
+        use geoff3d_core::Pinhole;
+        let (w, h) = (5u32, 4u32);
+        let k = Pinhole::new(4.0, 4.5, 2.4, 1.9, w, h);
+        let norm = Normalisation {
+            centre: Vec3::new(10.0, -3.0, 50.0),
+            scale: 2.5,
+        };
+        // Camera at the normalised origin looking down +z; depth 2 everywhere but one hole.
+        let c2w = Se3::identity();
+        let depth: Vec<f32> = (0..w * h).map(|i| if i == 7 { 0.0 } else { 2.0 }).collect();
+        let on_pinhole: Vec<[f32; 3]> = (0..w * h)
+            .map(|i| {
+                let r = k.pixel_ray(i % w, i / w);
+                [(2.0 * r.x) as f32, (2.0 * r.y) as f32, 2.0]
+            })
+            .collect();
+        let prediction = |points: Vec<[f32; 3]>| ViewPrediction {
+            c2w,
+            intrinsics: k,
+            depth: Map2 {
+                width: w,
+                height: h,
+                data: depth.clone(),
+            },
+            confidence: Map2 {
+                width: w,
+                height: h,
+                data: vec![1.0; (w * h) as usize],
+            },
+            points,
+        };
+        let a = norm.denormalise(&prediction(on_pinhole.clone())).unwrap();
+        assert!(a.rays.is_none(), "a pinhole point map keeps no rays");
+        assert!(a.depth.data.iter().zip(&depth).all(|(&z, &d)| z == d * 2.5));
+        // Pixel 12's point moved sideways by far more than the tolerance: every ray is kept,
+        // the moved one as predicted, the hole's as the pinhole's.
+        let mut off = on_pinhole;
+        off[12][0] += 0.1;
+        let rays = norm
+            .denormalise(&prediction(off.clone()))
+            .unwrap()
+            .rays
+            .unwrap();
+        assert_eq!(rays.len(), (w * h) as usize);
+        for (i, r) in rays.iter().enumerate() {
+            let pin = k.pixel_ray(i as u32 % w, i as u32 / w);
+            let expected = if i == 7 {
+                [pin.x as f32, pin.y as f32]
+            } else {
+                [off[i][0] / 2.0, off[i][1] / 2.0]
+            };
+            assert!(
+                (r[0] - expected[0]).abs() < 1e-6 && (r[1] - expected[1]).abs() < 1e-6,
+                "{i}: {r:?} vs {expected:?}"
+            );
+        }
+        assert!((rays[12][0] - off[12][0] / 2.0).abs() < 1e-6);
     }
 }

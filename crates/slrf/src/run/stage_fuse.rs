@@ -146,7 +146,7 @@ pub fn fuse(req: &RunRequest, b: usize) -> Result<BandTask, SlrfError> {
             req.plan.chunks.len()
         )));
     }
-    let store = ChunkStore::new(chunks_dir, 2);
+    let store = ChunkStore::new(chunks_dir);
     let (fused, missing) = fuse_band(req, band, plan.voxel, &store, &transforms)?;
     let path = band_cloud_path(req.out, b);
     // Fused positions are f32 (the voxel cells), so 32-bit floats hold them exactly.
