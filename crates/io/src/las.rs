@@ -707,7 +707,7 @@ mod tests {
     #[test]
     fn records_are_the_las_crates_bytes() {
         // The las crate's own point encoding is the oracle, with and without colours, on
-        // coordinates either side of the offsets and on exact half millimetres.
+        // coordinates either side of the offsets.
         let offsets = [396_000.0, 5_001_000.0, 240.0];
         let points: Vec<[f64; 3]> = (0..2_000)
             .map(|i| {
