@@ -77,9 +77,23 @@ pub fn unproject_depth(
     keep: Option<&[bool]>,
     stride: u32,
 ) -> Vec<(usize, Vec3)> {
+    let mut out = Vec::new();
+    for_each_unprojected(c2w, rays, depth, keep, stride, |i, p| out.push((i, p)));
+    out
+}
+
+/// [`unproject_depth`] handing each pixel's index and point to `f` in the same order, for
+/// passes that use the points at once rather than keep them.
+pub fn for_each_unprojected(
+    c2w: &Se3,
+    rays: &PixelRays,
+    depth: &Map2,
+    keep: Option<&[bool]>,
+    stride: u32,
+    mut f: impl FnMut(usize, Vec3),
+) {
     let stride = stride.max(1);
     let (w, h) = (depth.width, depth.height);
-    let mut out = Vec::new();
     for v in (0..h).step_by(stride as usize) {
         for u in (0..w).step_by(stride as usize) {
             let i = v as usize * w as usize + u as usize;
@@ -93,10 +107,9 @@ pub fn unproject_depth(
             }
             let (x, y) = rays.at(u, v, w);
             let z = z as f64;
-            out.push((i, c2w.apply(&Vec3::new(x * z, y * z, z))));
+            f(i, c2w.apply(&Vec3::new(x * z, y * z, z)));
         }
     }
-    out
 }
 
 #[cfg(test)]

@@ -62,6 +62,28 @@ pub fn normal(rng: &mut Rng) -> f64 {
     (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
 }
 
+/// The slots of [`choose_sorted`]'s permutation that differ from the identity.
+type Permuted = std::collections::HashMap<usize, usize, std::hash::BuildHasherDefault<IndexHasher>>;
+
+/// Hashes the permutation's slots (indices, not input anyone chooses) by one multiplication:
+/// SipHash cost more than the swaps themselves.
+#[derive(Default)]
+struct IndexHasher(u64);
+
+impl std::hash::Hasher for IndexHasher {
+    fn finish(&self) -> u64 {
+        self.0
+    }
+    fn write(&mut self, bytes: &[u8]) {
+        for &b in bytes {
+            self.0 = (self.0.rotate_left(8) ^ u64::from(b)).wrapping_mul(0x9E37_79B9_7F4A_7C15);
+        }
+    }
+    fn write_usize(&mut self, i: usize) {
+        self.0 = (i as u64 ^ self.0).wrapping_mul(0x9E37_79B9_7F4A_7C15);
+    }
+}
+
 /// At most `max` distinct indices of `0..n` drawn uniformly from `rng`, sorted; all of `0..n`
 /// when `n ≤ max` (no draw is made then).
 pub fn choose_sorted(rng: &mut Rng, n: usize, max: usize) -> Vec<usize> {
@@ -72,11 +94,8 @@ pub fn choose_sorted(rng: &mut Rng, n: usize, max: usize) -> Vec<usize> {
     // Partial Fisher–Yates: the first `max` slots end up a uniform sample. The permutation is
     // kept sparse (only the slots a swap touched differ from the identity), so a sample of a
     // large cloud costs memory for the sample, not for all `n` indices.
-    let mut moved: std::collections::HashMap<usize, usize> =
-        std::collections::HashMap::with_capacity(2 * max);
-    let at = |moved: &std::collections::HashMap<usize, usize>, k: usize| {
-        moved.get(&k).copied().unwrap_or(k)
-    };
+    let mut moved = Permuted::with_capacity_and_hasher(2 * max, Default::default());
+    let at = |moved: &Permuted, k: usize| moved.get(&k).copied().unwrap_or(k);
     for i in 0..max {
         let j = rng.gen_range(i..n);
         let (vi, vj) = (at(&moved, i), at(&moved, j));

@@ -11,7 +11,7 @@ use crate::align::ViewSource;
 use crate::error::SlrfError;
 use crate::fuse::tiles::{tile_row, FusedPoint, TiledGrid, TILE_ROWS};
 use crate::fuse::FusionSettings;
-use geoff3d_core::depth_map::{confidence_mask_at, unproject_depth};
+use geoff3d_core::depth_map::{confidence_mask_at, for_each_unprojected};
 use geoff3d_core::{Sim3, Vec3};
 use geoff3d_io::chunk_artifact::ArtifactView;
 use geoff3d_io::ply::PointCloud;
@@ -53,10 +53,10 @@ pub fn voxel_size(s: &FusionSettings, outcomes: &[ChunkOutcome], notes: &mut Vec
 }
 
 /// The pixels of a view that fusion keeps (its confidence threshold known), unprojected in
-/// the chunk's frame.
-fn fused_pixels(v: &ArtifactView, threshold: Option<f32>) -> Vec<(usize, Vec3)> {
+/// the chunk's frame, handed to `f` with their pixel index, row by row.
+fn for_each_fused_pixel(v: &ArtifactView, threshold: Option<f32>, f: impl FnMut(usize, Vec3)) {
     let keep = confidence_mask_at(&v.depth, &v.confidence, threshold);
-    unproject_depth(&v.c2w, &v.pixel_rays(), &v.depth, Some(&keep), 1)
+    for_each_unprojected(&v.c2w, &v.pixel_rays(), &v.depth, Some(&keep), 1, f);
 }
 
 /// A box: min and max corners.
@@ -68,15 +68,16 @@ pub fn core_view_bounds(views: &[(&ArtifactView, Option<f32>)]) -> Vec<Option<Bo
     views
         .par_iter()
         .map(|&(v, threshold)| {
-            let pts = fused_pixels(v, threshold);
             let mut b = [[f64::INFINITY; 3], [f64::NEG_INFINITY; 3]];
-            for (_, p) in &pts {
+            let mut any = false;
+            for_each_fused_pixel(v, threshold, |_, p| {
+                any = true;
                 for k in 0..3 {
                     b[0][k] = b[0][k].min(p[k]);
                     b[1][k] = b[1][k].max(p[k]);
                 }
-            }
-            (!pts.is_empty()).then_some(b)
+            });
+            any.then_some(b)
         })
         .collect()
 }
@@ -173,17 +174,16 @@ fn chunk_points(
                 .and_then(|p| read_rgb_at(p, v.depth.width, v.depth.height).ok());
             let drop = req.settings.confidence_drop;
             let threshold = store.confidence_threshold(k, pos, v, drop);
-            let pts: Vec<FusedPoint> = fused_pixels(v, threshold)
-                .into_iter()
-                .map(|(pix, p)| {
-                    let q = t.apply(&p);
-                    let colour = rgb.as_ref().map_or([160, 160, 160], |im| {
-                        let o = 3 * pix;
-                        [im.data[o], im.data[o + 1], im.data[o + 2]]
-                    });
-                    ([q.x, q.y, q.z], colour, v.confidence.data[pix])
-                })
-                .collect();
+            // Room for every pixel (a view keeps most): no regrowth while it fills.
+            let mut pts: Vec<FusedPoint> = Vec::with_capacity(v.depth.data.len());
+            for_each_fused_pixel(v, threshold, |pix, p| {
+                let q = t.apply(&p);
+                let colour = rgb.as_ref().map_or([160, 160, 160], |im| {
+                    let o = 3 * pix;
+                    [im.data[o], im.data[o + 1], im.data[o + 2]]
+                });
+                pts.push(([q.x, q.y, q.z], colour, v.confidence.data[pix]));
+            });
             // Only a view with points has grey points to report.
             let grey = rgb.is_none() && !pts.is_empty();
             (nth, (pts, grey))
