@@ -63,26 +63,11 @@ pub fn normal(rng: &mut Rng) -> f64 {
 }
 
 /// The slots of [`choose_sorted`]'s permutation that differ from the identity.
-type Permuted = std::collections::HashMap<usize, usize, std::hash::BuildHasherDefault<IndexHasher>>;
-
-/// Hashes the permutation's slots (indices, not input anyone chooses) by one multiplication:
-/// SipHash cost more than the swaps themselves.
-#[derive(Default)]
-struct IndexHasher(u64);
-
-impl std::hash::Hasher for IndexHasher {
-    fn finish(&self) -> u64 {
-        self.0
-    }
-    fn write(&mut self, bytes: &[u8]) {
-        for &b in bytes {
-            self.0 = (self.0.rotate_left(8) ^ u64::from(b)).wrapping_mul(0x9E37_79B9_7F4A_7C15);
-        }
-    }
-    fn write_usize(&mut self, i: usize) {
-        self.0 = (i as u64 ^ self.0).wrapping_mul(0x9E37_79B9_7F4A_7C15);
-    }
-}
+type Permuted = std::collections::HashMap<
+    usize,
+    usize,
+    std::hash::BuildHasherDefault<crate::hash::IntegerHasher>,
+>;
 
 /// At most `max` distinct indices of `0..n` drawn uniformly from `rng`, sorted; all of `0..n`
 /// when `n ≤ max` (no draw is made then).

@@ -7,7 +7,8 @@
 //! hash map, so no lookup scans more than a window whatever the points. Cells keep insertion
 //! order, as in [`super::VoxelGrid`].
 
-use super::{Cell, CloudParts, KeyHasher, VoxelKeep};
+use super::{Cell, CloudParts, VoxelKeep};
+use geoff3d_core::hash::IntegerHasher;
 use std::collections::HashMap;
 use std::hash::BuildHasherDefault;
 
@@ -46,7 +47,7 @@ const WINDOW: usize = 16;
 /// voxel), a sparse one holds 12 bytes × 4 per column (768 KB for a tile of 128 × 128).
 const INITIAL_DEPTH_BITS: u32 = 2;
 
-type Overflow = HashMap<u64, u32, BuildHasherDefault<KeyHasher>>;
+type Overflow = HashMap<u64, u32, BuildHasherDefault<IntegerHasher>>;
 
 fn overflow_key(v: LocalVoxel) -> u64 {
     (u64::from(v.col) << 32) | u64::from(v.z as u32)

@@ -2,10 +2,11 @@
 //! into a sparse voxel grid; memory grows with the voxels occupied (the output), never with the
 //! number of input pixels.
 
+use geoff3d_core::hash::IntegerHasher;
 use geoff3d_io::ply::PointCloud;
 use serde::{Deserialize, Serialize};
 use std::collections::HashMap;
-use std::hash::{BuildHasherDefault, Hasher};
+use std::hash::BuildHasherDefault;
 
 mod column_index;
 pub mod tiles;
@@ -40,27 +41,7 @@ impl Default for FusionSettings {
     }
 }
 
-/// A cheap, deterministic hasher for voxel keys (the keys are already well spread).
-#[derive(Default)]
-pub(crate) struct KeyHasher(u64);
-
-impl Hasher for KeyHasher {
-    fn finish(&self) -> u64 {
-        self.0
-    }
-    fn write(&mut self, bytes: &[u8]) {
-        for &b in bytes {
-            self.write_u64(b as u64);
-        }
-    }
-    fn write_u64(&mut self, x: u64) {
-        self.0 = (self.0 ^ x)
-            .wrapping_mul(0x9E37_79B9_7F4A_7C15)
-            .rotate_left(29);
-    }
-}
-
-type KeyMap = HashMap<u64, u32, BuildHasherDefault<KeyHasher>>;
+type KeyMap = HashMap<u64, u32, BuildHasherDefault<IntegerHasher>>;
 
 /// One voxel's state, 32 bytes: positions in f32 are exact to < 1 mm within 8 km of the scene
 /// origin (DESIGN.md: point maps are f32 relative to the origin), which keeps large surveys

@@ -9,9 +9,9 @@
 
 use super::column_index::{LocalVoxel, TileGrid};
 use super::{
-    empty_fused_cloud, voxel_index, zeroed_fused_cloud, CloudParts, KeyHasher, VoxelKeep,
-    VOXEL_RANGE,
+    empty_fused_cloud, voxel_index, zeroed_fused_cloud, CloudParts, VoxelKeep, VOXEL_RANGE,
 };
+use geoff3d_core::hash::IntegerHasher;
 use geoff3d_io::ply::PointCloud;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -80,7 +80,7 @@ fn shard_of(t: Tile) -> usize {
     (h >> 40) as usize % SHARDS
 }
 
-type TileMap = HashMap<Tile, TileGrid, BuildHasherDefault<KeyHasher>>;
+type TileMap = HashMap<Tile, TileGrid, BuildHasherDefault<IntegerHasher>>;
 
 /// The tiled grid. With `rows`, only points in tile rows `rows.0 .. rows.1` are fused (one
 /// band of a run fused as separate tasks); the others are not counted.
