@@ -112,7 +112,7 @@ fn f64_bytes(xs: &[f64]) -> Cow<'static, [u8]> {
 }
 
 /// A tensor to serialise: name, shape, dtype and its bytes (borrowed where they can be).
-type OwnedTensor<'a> = (String, Vec<usize>, Dtype, Cow<'a, [u8]>);
+type EncodedTensor<'a> = (String, Vec<usize>, Dtype, Cow<'a, [u8]>);
 
 impl ChunkArtifact {
     /// Serialise to bytes (deterministic: tensors sorted by name, one metadata key).
@@ -124,7 +124,7 @@ impl ChunkArtifact {
                 self.views.len()
             ));
         }
-        let mut owned: Vec<OwnedTensor<'_>> = Vec::new();
+        let mut tensors: Vec<EncodedTensor<'_>> = Vec::new();
         let mut c2w = Vec::with_capacity(16 * self.views.len());
         let mut k = Vec::with_capacity(4 * self.views.len());
         for (i, (m, v)) in self.meta.views.iter().zip(&self.views).enumerate() {
@@ -136,7 +136,7 @@ impl ChunkArtifact {
                         m.name, map.width, map.height
                     ));
                 }
-                owned.push((
+                tensors.push((
                     format!("{what}.{i}"),
                     vec![h, w],
                     Dtype::F32,
@@ -147,7 +147,7 @@ impl ChunkArtifact {
                 if rays.len() != w * h {
                     return Err(format!("view {}: {} rays for {w}×{h}", m.name, rays.len()));
                 }
-                owned.push((
+                tensors.push((
                     format!("rays.{i}"),
                     vec![h, w, 2],
                     Dtype::F32,
@@ -161,10 +161,10 @@ impl ChunkArtifact {
             k.extend([p.fx, p.fy, p.cx, p.cy]);
         }
         let n = self.views.len();
-        owned.push(("c2w".into(), vec![n, 4, 4], Dtype::F64, f64_bytes(&c2w)));
-        owned.push(("intrinsics".into(), vec![n, 4], Dtype::F64, f64_bytes(&k)));
+        tensors.push(("c2w".into(), vec![n, 4, 4], Dtype::F64, f64_bytes(&c2w)));
+        tensors.push(("intrinsics".into(), vec![n, 4], Dtype::F64, f64_bytes(&k)));
         let meta = serde_json::to_string(&self.meta).map_err(|e| e.to_string())?;
-        let views: Vec<(String, TensorView<'_>)> = owned
+        let views: Vec<(String, TensorView<'_>)> = tensors
             .iter()
             .map(|(name, shape, dtype, bytes)| {
                 TensorView::new(*dtype, shape.clone(), bytes)
