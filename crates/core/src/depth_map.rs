@@ -25,14 +25,13 @@ pub fn confidence_threshold(depth: &Map2, confidence: &Map2, drop: f64) -> Optio
     if drop <= 0.0 {
         return None;
     }
-    let values: Vec<f32> = depth
+    let values = depth
         .data
         .iter()
         .zip(&confidence.data)
         .filter(|&(&z, &c)| valid_pixel(z, c))
-        .map(|(_, &c)| c)
-        .collect();
-    crate::stats::quantile_f32(&values, drop)
+        .map(|(_, &c)| c);
+    crate::stats::quantile_of_f32_values(values, drop).map(|t| t as f32)
 }
 
 /// [`confidence_mask`] with its threshold already known (from [`confidence_threshold`]).

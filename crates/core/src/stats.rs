@@ -88,7 +88,13 @@ pub fn quantile_f32(xs: &[f32], q: f64) -> Option<f32> {
 /// Quantile of f32 samples in f64: the value [`quantile`] gives for the same samples widened
 /// to f64, without a widened copy (a depth map's median takes 2·10⁵ values).
 pub fn quantile_of_f32(xs: &[f32], q: f64) -> Option<f64> {
-    let mut v: Vec<f32> = xs.iter().copied().filter(|x| x.is_finite()).collect();
+    quantile_of_f32_values(xs.iter().copied(), q)
+}
+
+/// [`quantile_of_f32`] of the finite values an iterator yields (a map's values where a mask
+/// holds, say), copied once for the selection.
+pub fn quantile_of_f32_values(values: impl Iterator<Item = f32>, q: f64) -> Option<f64> {
+    let mut v: Vec<f32> = values.filter(|x| x.is_finite()).collect();
     let (lo, _, frac) = rank_position(v.len(), q)?;
     let (_, lo_val, upper) = v.select_nth_unstable_by(lo, |a, b| a.total_cmp(b));
     let lo_val = *lo_val as f64;
@@ -144,6 +150,25 @@ mod tests {
         ) {
             let wide: Vec<f64> = xs.iter().map(|&x| x as f64).collect();
             prop_assert_eq!(quantile_of_f32(&xs, q).map(f64::to_bits), quantile(&wide, q).map(f64::to_bits));
+        }
+
+        #[test]
+        fn filtered_f32_values_give_the_quantile_of_their_widened_values(
+            xs in prop::collection::vec(prop_oneof![
+                -1e3f32..1e3, 99.0f32..101.0, Just(100.0f32), Just(0.0f32), Just(-0.0f32),
+                Just(f32::NAN), Just(f32::INFINITY), Just(f32::MIN_POSITIVE), Just(-f32::MAX),
+                Just(f32::MAX)], 0..600),
+            q in prop_oneof![0.0f64..=1.0, Just(0.0), Just(0.25), Just(0.5), Just(1.0)],
+            keep_below in -2e3f32..2e3,
+        ) {
+            // Through a filter, as the callers use it (a map's values where a mask holds).
+            let wide: Vec<f64> = xs.iter().map(|&x| x as f64).collect();
+            let kept: Vec<f64> = wide.iter().copied().filter(|&x| x < keep_below as f64).collect();
+            prop_assert_eq!(
+                quantile_of_f32_values(xs.iter().copied().filter(|&x| x < keep_below), q)
+                    .map(f64::to_bits),
+                quantile(&kept, q).map(f64::to_bits)
+            );
         }
 
         #[test]

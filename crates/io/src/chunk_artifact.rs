@@ -12,15 +12,16 @@
 //!
 //! The `__metadata__` map holds one key, `geoff3d`, with [`ArtifactMeta`] as JSON.
 
-use crate::atomic::write_atomic;
+use crate::atomic::write_atomic_with;
 use crate::error::{IoError, Result};
 use geoff3d_core::depth_map::PixelRays;
 use geoff3d_core::predictor::{Map2, OutputFrame};
 use geoff3d_core::{Pinhole, Se3, Vec3};
-use safetensors::tensor::{Dtype, TensorView};
+use safetensors::tensor::{Dtype, Metadata, TensorInfo, TensorView};
 use serde::{Deserialize, Serialize};
 use std::borrow::Cow;
 use std::collections::HashMap;
+use std::io::Write;
 use std::path::{Path, PathBuf};
 
 /// Version of the artifact layout; readers refuse others.
@@ -111,12 +112,70 @@ fn f64_bytes(xs: &[f64]) -> Cow<'static, [u8]> {
     Cow::Owned(xs.iter().flat_map(|x| x.to_le_bytes()).collect())
 }
 
+/// Bytes of an artifact handed to the kernel at a time.
+const WRITE_BUFFER: usize = 8 << 20;
+
 /// A tensor to serialise: name, shape, dtype and its bytes (borrowed where they can be).
 type EncodedTensor<'a> = (String, Vec<usize>, Dtype, Cow<'a, [u8]>);
 
+/// The safetensors header of `tensors`, sorting them into the file's order as the crate does
+/// (dtype alignment descending, then name): the 8-byte length, the JSON (through the crate's
+/// own `Metadata`), spaces to a multiple of 8. The tensors' bytes follow in that order.
+fn safetensors_header(
+    tensors: &mut [EncodedTensor<'_>],
+    metadata: HashMap<String, String>,
+) -> std::result::Result<Vec<u8>, String> {
+    tensors.sort_by(|a, b| b.2.cmp(&a.2).then(a.0.cmp(&b.0)));
+    let mut offset = 0;
+    let mut infos = Vec::with_capacity(tensors.len());
+    for (name, shape, dtype, bytes) in tensors.iter() {
+        let expected = shape.iter().product::<usize>() * dtype.bitsize() / 8;
+        if bytes.len() != expected {
+            return Err(format!(
+                "tensor {name}: {} bytes for shape {shape:?}",
+                bytes.len()
+            ));
+        }
+        infos.push((
+            name.clone(),
+            TensorInfo {
+                dtype: *dtype,
+                shape: shape.clone(),
+                data_offsets: (offset, offset + bytes.len()),
+            },
+        ));
+        offset += bytes.len();
+    }
+    let metadata = Metadata::new(Some(metadata), infos).map_err(|e| e.to_string())?;
+    let mut json = serde_json::to_string(&metadata)
+        .map_err(|e| e.to_string())?
+        .into_bytes();
+    json.resize(json.len().next_multiple_of(8), b' ');
+    let mut header = (json.len() as u64).to_le_bytes().to_vec();
+    header.extend(json);
+    Ok(header)
+}
+
 impl ChunkArtifact {
-    /// Serialise to bytes (deterministic: tensors sorted by name, one metadata key).
+    /// Serialise to bytes (deterministic: tensors sorted by name, one metadata key), the bytes
+    /// [`Self::write`] puts in the file.
     pub fn encode(&self) -> std::result::Result<Vec<u8>, String> {
+        let (tensors, metadata) = self.tensors()?;
+        let views: Vec<(String, TensorView<'_>)> = tensors
+            .iter()
+            .map(|(name, shape, dtype, bytes)| {
+                TensorView::new(*dtype, shape.clone(), bytes)
+                    .map(|t| (name.clone(), t))
+                    .map_err(|e| e.to_string())
+            })
+            .collect::<std::result::Result<_, _>>()?;
+        safetensors::serialize(views, Some(metadata)).map_err(|e| e.to_string())
+    }
+
+    /// The tensors of the file (the maps' bytes borrowed) and its metadata entry.
+    fn tensors(
+        &self,
+    ) -> std::result::Result<(Vec<EncodedTensor<'_>>, HashMap<String, String>), String> {
         if self.meta.views.len() != self.views.len() {
             return Err(format!(
                 "{} view records for {} predictions",
@@ -164,22 +223,26 @@ impl ChunkArtifact {
         tensors.push(("c2w".into(), vec![n, 4, 4], Dtype::F64, f64_bytes(&c2w)));
         tensors.push(("intrinsics".into(), vec![n, 4], Dtype::F64, f64_bytes(&k)));
         let meta = serde_json::to_string(&self.meta).map_err(|e| e.to_string())?;
-        let views: Vec<(String, TensorView<'_>)> = tensors
-            .iter()
-            .map(|(name, shape, dtype, bytes)| {
-                TensorView::new(*dtype, shape.clone(), bytes)
-                    .map(|t| (name.clone(), t))
-                    .map_err(|e| e.to_string())
-            })
-            .collect::<std::result::Result<_, _>>()?;
-        safetensors::serialize(views, Some(HashMap::from([("geoff3d".to_string(), meta)])))
-            .map_err(|e| e.to_string())
+        Ok((tensors, HashMap::from([("geoff3d".to_string(), meta)])))
     }
 
-    /// Write atomically (temporary file + rename).
+    /// Write atomically (temporary file + rename), the maps streamed through one buffer of
+    /// [`WRITE_BUFFER`] bytes: the whole file (46 MB for 30 views at 518×392) was first encoded
+    /// into a fresh buffer, mapped and zeroed by the kernel again for every chunk.
     pub fn write(&self, path: &Path) -> Result<()> {
-        let bytes = self.encode().map_err(|m| IoError::format(path, m))?;
-        write_atomic(path, &bytes)
+        let bad = |m: String| IoError::format(path, m);
+        let (mut tensors, metadata) = self.tensors().map_err(bad)?;
+        let header = safetensors_header(&mut tensors, metadata).map_err(bad)?;
+        write_atomic_with(path, |w| {
+            // Large writes, as the whole encoded file was: a file written in pieces of a
+            // tensor each (0.8 MB) made the fusion that maps it back 3 s slower at 2,000 views.
+            let mut w = std::io::BufWriter::with_capacity(WRITE_BUFFER, w);
+            w.write_all(&header)?;
+            for (_, _, _, bytes) in &tensors {
+                w.write_all(bytes)?;
+            }
+            w.flush()
+        })
     }
 
     pub fn decode(bytes: &[u8], path: &Path) -> Result<ChunkArtifact> {
@@ -476,6 +539,8 @@ mod tests {
         let b = ChunkArtifact::read(&p).unwrap();
         assert_eq!(a, b);
         assert_eq!(a.encode().unwrap(), b.encode().unwrap());
+        // The streamed file is the safetensors crate's own serialisation, byte for byte.
+        assert_eq!(std::fs::read(&p).unwrap(), a.encode().unwrap());
         // The header alone gives the same metadata; a file that is not an artifact does not.
         assert_eq!(ChunkArtifact::read_meta(&p).unwrap(), a.meta);
         // So do the cameras alone.

@@ -278,12 +278,20 @@ pub fn enu_to_utm(points: &[[f64; 3]], origin: Geodetic, zone: UtmZone) -> Vec<[
     out
 }
 
+/// The smallest and largest coordinate on each axis.
+pub(crate) type Extent = [[f64; 3]; 2];
+
+/// Points per task of the extent's parallel fold (fixed: min and max do not round, so the
+/// result is the same for any split anyway).
+const EXTENT_CHUNK: usize = 64 * 1024;
+
 /// Refuses what LAS cannot store: a colour list of another length, non-finite coordinates.
+/// Returns the points' extent, found in the same parallel pass.
 pub(crate) fn refuse_unstorable(
     path: &Path,
     points: &[[f64; 3]],
     colors: Option<&[[u8; 3]]>,
-) -> Result<()> {
+) -> Result<Extent> {
     if let Some(c) = colors {
         if c.len() != points.len() {
             return Err(IoError::format(
@@ -292,36 +300,55 @@ pub(crate) fn refuse_unstorable(
             ));
         }
     }
-    if !points.iter().flatten().all(|c| c.is_finite()) {
-        return Err(IoError::format(
-            path,
-            "LAS cannot store non-finite coordinates",
-        ));
-    }
-    Ok(())
+    const EMPTY: Extent = [[f64::INFINITY; 3], [f64::NEG_INFINITY; 3]];
+    // `None`: a part holds a non-finite coordinate.
+    let extent_of = |part: &[[f64; 3]]| -> Option<Extent> {
+        let mut e = EMPTY;
+        for p in part {
+            if !p.iter().all(|c| c.is_finite()) {
+                return None;
+            }
+            for k in 0..3 {
+                e[0][k] = e[0][k].min(p[k]);
+                e[1][k] = e[1][k].max(p[k]);
+            }
+        }
+        Some(e)
+    };
+    let widen = |a: Option<Extent>, b: Option<Extent>| -> Option<Extent> {
+        let (a, b) = (a?, b?);
+        Some([
+            std::array::from_fn(|k| a[0][k].min(b[0][k])),
+            std::array::from_fn(|k| a[1][k].max(b[1][k])),
+        ])
+    };
+    points
+        .par_chunks(EXTENT_CHUNK)
+        .map(extent_of)
+        .reduce(|| Some(EMPTY), widen)
+        .ok_or_else(|| IoError::format(path, "LAS cannot store non-finite coordinates"))
 }
 
-/// The LAS offsets of a cloud stored at [`LAS_SCALE`]: the rounded centre of the extent, where
-/// the i32 coordinates reach ±2147 km at 1 mm. An extent too large for that is refused.
-pub(crate) fn las_offsets(path: &Path, points: &[[f64; 3]]) -> Result<[f64; 3]> {
-    let offset = |axis: usize| -> f64 {
-        let (lo, hi) = points
-            .iter()
-            .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), p| {
-                (lo.min(p[axis]), hi.max(p[axis]))
-            });
-        if points.is_empty() {
+/// The LAS offsets of a cloud of finite points with `extent` ([`refuse_unstorable`]) stored at
+/// [`LAS_SCALE`]: the rounded centre of the extent, where the i32 coordinates reach ±2147 km
+/// at 1 mm. An extent too large for that is refused.
+pub(crate) fn las_offsets(path: &Path, extent: &Extent) -> Result<[f64; 3]> {
+    let [lo, hi] = extent;
+    // An empty cloud's extent is empty (lo > hi): offsets zero.
+    let offsets: [f64; 3] = std::array::from_fn(|k| {
+        if lo[k] > hi[k] {
             0.0
         } else {
-            (0.5 * (lo + hi)).round()
+            (0.5 * (lo[k] + hi[k])).round()
         }
-    };
-    let offsets = [offset(0), offset(1), offset(2)];
+    });
     let limit = i32::MAX as f64 * LAS_SCALE;
-    if points
-        .iter()
-        .any(|p| (0..3).any(|k| (p[k] - offsets[k]).abs() >= limit))
-    {
+    // p - offset rounds monotonically in p, so the farthest point from an offset is at an end
+    // of the extent.
+    if (0..3).any(|k| {
+        lo[k] <= hi[k]
+            && ((hi[k] - offsets[k]).abs() >= limit || (lo[k] - offsets[k]).abs() >= limit)
+    }) {
         return Err(IoError::format(
             path,
             "cloud extent too large for LAS at 1 mm resolution (over 4000 km)",
@@ -387,7 +414,7 @@ fn write_las_in_slabs(
     wkt: Option<&str>,
     slab_points: usize,
 ) -> Result<()> {
-    refuse_unstorable(path, points, colors)?;
+    let extent = refuse_unstorable(path, points, colors)?;
     let mut builder = las::Builder::from((1, 4));
     builder.point_format = las::point::Format::new(if colors.is_some() { 2 } else { 0 })
         .map_err(|e| las_err(path, e))?;
@@ -404,7 +431,7 @@ fn write_las_in_slabs(
         });
         builder.has_wkt_crs = true;
     }
-    let offsets = las_offsets(path, points)?;
+    let offsets = las_offsets(path, &extent)?;
     let transform = |offset: f64| las::Transform {
         scale: LAS_SCALE,
         offset,
@@ -422,11 +449,14 @@ fn write_las_in_slabs(
     );
     // Slabs of whole LAZ chunks, encoded in parallel and handed to the compressor at once: it
     // compresses a slab's chunks in parallel (point by point, it had one chunk at a time).
-    let builder = las::PointDataBuilder::new().for_header(writer.header());
+    // One buffer for every slab (each fully overwrites it): a fresh 40 MB buffer per slab was
+    // mapped and zeroed by the kernel again every time.
+    let mut data = las::PointDataBuilder::new()
+        .for_header(writer.header())
+        .build();
     let len = record_len(colors.is_some());
     for (s, slab) in points.chunks(slab_points).enumerate() {
-        let mut bytes = vec![0u8; slab.len() * len];
-        bytes
+        data.resize_for(slab.len())
             .par_chunks_mut(LAZ_CHUNK_POINTS * len)
             .zip(slab.par_chunks(LAZ_CHUNK_POINTS))
             .enumerate()
@@ -435,10 +465,6 @@ fn write_las_in_slabs(
                 let colors = colors.map(|all| &all[first..first + part.len()]);
                 las_records(part, colors, &offsets, out);
             });
-        let data = builder
-            .clone()
-            .build_from_bytes(bytes)
-            .map_err(|e| las_err(path, e))?;
         writer.write_points(&data).map_err(|e| las_err(path, e))?;
     }
     writer.close().map_err(|e| las_err(path, e))?;
@@ -672,6 +698,54 @@ mod tests {
             assert_eq!(wkt, zone.wkt());
             assert!(wkt.contains("UTM zone 32N") && wkt.contains("\"EPSG\",\"32632\""));
         }
+    }
+
+    #[test]
+    fn extent_and_finiteness_are_found_across_parallel_parts() {
+        let path = Path::new("cloud.laz");
+        let n = 3 * EXTENT_CHUNK + 17;
+        let mut points: Vec<[f64; 3]> = (0..n)
+            .map(|i| {
+                let f = i as f64;
+                [(f * 0.37).sin() * 50.0, f * 0.25 - 9.0, (f * 0.11).cos()]
+            })
+            .collect();
+        let serial = points
+            .iter()
+            .fold([[f64::INFINITY; 3], [f64::NEG_INFINITY; 3]], |e, p| {
+                [
+                    std::array::from_fn(|k| e[0][k].min(p[k])),
+                    std::array::from_fn(|k| e[1][k].max(p[k])),
+                ]
+            });
+        assert_eq!(refuse_unstorable(path, &points, None).unwrap(), serial);
+        let offsets = las_offsets(path, &serial).unwrap();
+        assert_eq!(
+            offsets,
+            std::array::from_fn(|k| (0.5 * (serial[0][k] + serial[1][k])).round())
+        );
+        // A non-finite coordinate in the last part only.
+        points[n - 2][1] = f64::INFINITY;
+        let err = refuse_unstorable(path, &points, None)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("non-finite") && err.contains("cloud.laz"),
+            "{err}"
+        );
+        // Beyond ±2147 km of the centre at 1 mm, on either end of an axis.
+        for far in [[0.0, -5.0e6, 0.0], [0.0, 0.0, 4.4e6]] {
+            let far: [f64; 3] = far;
+            let e = [[-1.0, far[1].min(-1.0), -1.0], [1.0, 1.0, far[2].max(1.0)]];
+            assert!(las_offsets(path, &e)
+                .unwrap_err()
+                .to_string()
+                .contains("too large"));
+        }
+        assert_eq!(
+            las_offsets(path, &refuse_unstorable(path, &[], None).unwrap()).unwrap(),
+            [0.0; 3]
+        );
     }
 
     #[test]

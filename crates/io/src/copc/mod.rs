@@ -55,7 +55,7 @@ pub fn write_copc(
     colors: Option<&[[u8; 3]]>,
     wkt: &str,
 ) -> Result<CopcSummary> {
-    refuse_unstorable(path, points, colors)?;
+    let extent = refuse_unstorable(path, points, colors)?;
     if points.is_empty() {
         return Err(IoError::format(path, "COPC: no points to write"));
     }
@@ -65,7 +65,7 @@ pub fn write_copc(
             format!("COPC: {} points, more than 2^32", points.len()),
         ));
     }
-    let offsets = las_offsets(path, points)?;
+    let offsets = las_offsets(path, &extent)?;
     // The octree is built on the stored (1 mm) coordinates, so the nodes hold the points a
     // reader decodes, not the unrounded ones.
     let quantised: Vec<[i32; 3]> = points

@@ -15,7 +15,7 @@ use crate::plan::{Plan, PlanChunk};
 use geoff3d_core::camera::working_size;
 use geoff3d_core::depth_map::{confidence_mask_at, confidence_threshold};
 use geoff3d_core::predictor::{Capabilities, ChunkInput, ChunkView, Map2, OutputFrame, Predictor};
-use geoff3d_core::stats::{median, quantile_of_f32};
+use geoff3d_core::stats::{median, quantile_of_f32_values};
 use geoff3d_core::{Pinhole, Vec3};
 use geoff3d_io::chunk_artifact::{
     ArtifactMeta, ArtifactView, ArtifactViewMeta, ChunkArtifact, ARTIFACT_VERSION,
@@ -415,8 +415,8 @@ fn median_gsd(views: &[ArtifactView]) -> Option<f64> {
     let per_view: Vec<f64> = views
         .par_iter()
         .filter_map(|v| {
-            let d: Vec<f32> = v.depth.data.iter().copied().filter(|&z| z > 0.0).collect();
-            Some(quantile_of_f32(&d, 0.5)? / v.intrinsics.fx)
+            let d = v.depth.data.iter().copied().filter(|&z| z > 0.0);
+            Some(quantile_of_f32_values(d, 0.5)? / v.intrinsics.fx)
         })
         .collect();
     median(&per_view)
