@@ -123,6 +123,10 @@ impl Normalisation {
         let t = w2c.r * self.centre + w2c.t;
         let m: [[f64; 3]; 3] = std::array::from_fn(|i| std::array::from_fn(|j| r[(i, j)]));
         let w = pin_x.len();
+        if w == 0 {
+            // An empty map (a malformed prediction, refused later) has no rays to test.
+            return false;
+        }
         points
             .chunks_exact(w)
             .zip(depth.data.chunks_exact(w))
@@ -255,6 +259,21 @@ mod tests {
         };
         let prediction = |points| prediction_of(c2w, k, &depth, points);
         // f32 points hold x/z to about 1e-7: far inside the tolerance of 1e-4.
+        // A map without columns is no reason to fail here.
+        let empty = ViewPrediction {
+            depth: Map2 {
+                width: 0,
+                height: h,
+                data: Vec::new(),
+            },
+            confidence: Map2 {
+                width: 0,
+                height: h,
+                data: Vec::new(),
+            },
+            ..prediction(Vec::new())
+        };
+        assert!(norm.denormalise(&empty).unwrap().rays.is_none());
         for (shift, kept) in [
             (0.0, false),
             (0.4e-4, false),
