@@ -82,17 +82,12 @@ pub fn mad(xs: &[f64]) -> Option<f64> {
 
 /// Quantile of f32 samples (confidence maps), computed in f64. Uses selection, O(n).
 pub fn quantile_f32(xs: &[f32], q: f64) -> Option<f32> {
-    quantile_of_f32(xs, q).map(|x| x as f32)
+    quantile_of_f32_values(xs.iter().copied(), q).map(|x| x as f32)
 }
 
-/// Quantile of f32 samples in f64: the value [`quantile`] gives for the same samples widened
-/// to f64, without a widened copy (a depth map's median takes 2·10⁵ values).
-pub fn quantile_of_f32(xs: &[f32], q: f64) -> Option<f64> {
-    quantile_of_f32_values(xs.iter().copied(), q)
-}
-
-/// [`quantile_of_f32`] of the finite values an iterator yields (a map's values where a mask
-/// holds, say), copied once for the selection.
+/// Quantile of the finite f32 values an iterator yields (a map's values where a mask holds,
+/// say), in f64: the value [`quantile`] gives for the same values widened to f64, found by
+/// selection among them copied once (not widened: a depth map has 2·10⁵ values).
 pub fn quantile_of_f32_values(values: impl Iterator<Item = f32>, q: f64) -> Option<f64> {
     let mut v: Vec<f32> = values.filter(|x| x.is_finite()).collect();
     let (lo, _, frac) = rank_position(v.len(), q)?;
@@ -149,7 +144,7 @@ mod tests {
             q in 0.0f64..=1.0,
         ) {
             let wide: Vec<f64> = xs.iter().map(|&x| x as f64).collect();
-            prop_assert_eq!(quantile_of_f32(&xs, q).map(f64::to_bits), quantile(&wide, q).map(f64::to_bits));
+            prop_assert_eq!(quantile_of_f32_values(xs.iter().copied(), q).map(f64::to_bits), quantile(&wide, q).map(f64::to_bits));
         }
 
         #[test]
