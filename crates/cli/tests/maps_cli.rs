@@ -163,6 +163,37 @@ fn reconstruct_writes_the_maps_and_export_remakes_them() {
         report(&run)["outputs"]["ortho"]["resolution_m"].as_f64(),
         Some(2.5)
     );
+    assert_eq!(report(&run)["outputs"]["ortho"]["bands"].as_u64(), Some(1));
+    // With room for a few images only, the rows come in bands: the same file.
+    let one_pass = std::fs::read(run.join("orthophoto.tif")).unwrap();
+    let banded = geoff3d()
+        .args(["export", "ortho", "--ortho-resolution", "2.5"])
+        .args(["--ortho-image-memory", "0.001"])
+        .arg(&run)
+        .output()
+        .unwrap();
+    ok(&banded);
+    let notes = String::from_utf8_lossy(&banded.stderr);
+    assert!(notes.contains("bands of rows"), "{notes}");
+    assert!(report(&run)["outputs"]["ortho"]["bands"].as_u64().unwrap() > 1);
+    assert!(std::fs::read(run.join("orthophoto.tif")).unwrap() == one_pass);
+    // Less than the images one block of rows needs: refused, saying what to change.
+    let fail = geoff3d()
+        .args(["export", "ortho", "--ortho-image-memory", "0.00001"])
+        .arg(&run)
+        .output()
+        .unwrap();
+    assert!(!fail.status.success());
+    let err = String::from_utf8_lossy(&fail.stderr);
+    assert!(err.contains("raise --ortho-image-memory"), "{err}");
+    let fail = geoff3d()
+        .args(["export", "ortho", "--ortho-image-memory", "0"])
+        .arg(&run)
+        .output()
+        .unwrap();
+    assert!(!fail.status.success());
+    let err = String::from_utf8_lossy(&fail.stderr);
+    assert!(err.contains("expected a positive number of GiB"), "{err}");
 
     // No maps on request.
     let bare = dir.path().join("bare");

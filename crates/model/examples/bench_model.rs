@@ -146,6 +146,38 @@ fn linear_case(m: usize, k: usize, n: usize) {
     );
 }
 
+/// One 3×3 convolution with replicate padding as the conv heads run it (B views of C × H × W
+/// to C_out channels), for the comparison with `scripts/conv3x3_peer.py`.
+fn conv3x3_case([b, c, h, w]: [usize; 4], cout: usize) {
+    let x = Tensor::from_vec(uniform(b * c * h * w), (b, c, h, w), &Device::Cpu).expect("x");
+    let weight =
+        Tensor::from_vec(uniform(cout * 9 * c), (cout, 9 * c), &Device::Cpu).expect("weight");
+    let bias = Tensor::from_vec(uniform(cout), cout, &Device::Cpu).expect("bias");
+    let run = || {
+        x.apply_op3_no_bwd(
+            &weight,
+            &bias,
+            &geoff3d_model::conv3x3_cpu::Conv3x3Replicate,
+        )
+        .expect("conv3x3")
+    };
+    run();
+    let mut times: Vec<f64> = (0..7)
+        .map(|_| {
+            let t = Instant::now();
+            run();
+            t.elapsed().as_secs_f64()
+        })
+        .collect();
+    times.sort_by(|a, b| a.total_cmp(b));
+    let median = times[3];
+    println!(
+        "| conv3x3_{b}x{c}x{h}x{w}x{cout} | median {:.2} ms | {:.1} GFLOP/s |",
+        median * 1e3,
+        2.0 * (b * cout * 9 * c * h * w) as f64 / median / 1e9
+    );
+}
+
 /// The priors of the reference priors row: f = 0.9·W at the centre, 5° rotations, 0.5-unit
 /// steps along x, depths in [2, 3], all masks on; with `world`, GeoFF3D's world translation and
 /// rotation priors of the same cameras too.
@@ -232,6 +264,15 @@ fn main() {
             .collect();
         assert_eq!(d.len(), 3, "gemm_MxKxN");
         linear_case(d[0], d[1], d[2]);
+        return;
+    }
+    if let Some(dims) = case.strip_prefix("conv3x3_") {
+        let d: Vec<usize> = dims
+            .split('x')
+            .map(|v| v.parse().expect("conv3x3_BxCxHxWxCOUT"))
+            .collect();
+        assert_eq!(d.len(), 5, "conv3x3_BxCxHxWxCOUT");
+        conv3x3_case([d[0], d[1], d[2], d[3]], d[4]);
         return;
     }
     let t0 = Instant::now();

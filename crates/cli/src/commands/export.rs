@@ -9,7 +9,7 @@ use geoff3d_slrf::maps::grid::MapGrid;
 use geoff3d_slrf::maps::heights::HeightsReport;
 use geoff3d_slrf::maps::{
     write_dsm, write_orthophoto_from_scene, DsmMap, DsmReport, Heights, MapInputs, MapSettings,
-    OrthoReport, DEFAULT_MAX_HOLE_CELLS,
+    OrthoReport, DEFAULT_MAX_HOLE_CELLS, DEFAULT_ORTHO_IMAGE_MEMORY,
 };
 use std::path::{Path, PathBuf};
 
@@ -33,6 +33,31 @@ pub struct MapOptions {
     /// working resolution, at most the DSM's cell].
     #[arg(long, value_parser = positive_metres)]
     pub ortho_resolution: Option<f64>,
+    #[command(flatten)]
+    pub ortho_memory: OrthoMemory,
+}
+
+/// How many images the orthophoto holds at once.
+#[derive(Args, Clone, Debug)]
+pub struct OrthoMemory {
+    /// GiB of images the orthophoto holds at once: it is coloured in bands of rows, each from
+    /// the images of the views that see it, loaded for the band [default: 8].
+    #[arg(long = "ortho-image-memory", value_name = "GIB", value_parser = positive_gib)]
+    pub gib: Option<u64>,
+}
+
+impl OrthoMemory {
+    pub fn bytes(&self) -> u64 {
+        self.gib.unwrap_or(DEFAULT_ORTHO_IMAGE_MEMORY)
+    }
+}
+
+/// A positive number of GiB, as bytes.
+fn positive_gib(s: &str) -> Result<u64, String> {
+    match s.parse::<f64>() {
+        Ok(v) if v.is_finite() && v > 0.0 && v < 1e9 => Ok((v * (1u64 << 30) as f64) as u64),
+        _ => Err(format!("{s:?}: expected a positive number of GiB")),
+    }
 }
 
 impl MapOptions {
@@ -42,6 +67,7 @@ impl MapOptions {
             dsm_resolution: self.dsm_resolution,
             max_hole_cells: self.dsm_max_hole_cells,
             ortho_resolution: self.ortho_resolution,
+            ortho_image_memory: self.ortho_memory.bytes(),
         })
     }
 }
@@ -91,6 +117,8 @@ pub struct OrthoArgs {
     /// The scene directory [default: the one recorded in report.json].
     #[arg(long)]
     pub scene: Option<PathBuf>,
+    #[command(flatten)]
+    pub ortho_memory: OrthoMemory,
 }
 
 #[derive(Args, Debug)]
@@ -282,6 +310,7 @@ pub fn export_ortho(args: &OrthoArgs) -> Result<OrthoReport> {
         .collect();
     let settings = MapSettings {
         ortho_resolution: args.ortho_resolution,
+        ortho_image_memory: args.ortho_memory.bytes(),
         ..MapSettings::default()
     };
     let mut notes = Vec::new();

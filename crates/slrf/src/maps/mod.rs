@@ -40,6 +40,14 @@ pub struct MapSettings {
     /// Orthophoto cell size in metres; `None`: the median GSD (at most the DSM's cell).
     #[serde(default)]
     pub ortho_resolution: Option<f64>,
+    /// Bytes of images the orthophoto holds at once: its rows are coloured in bands whose
+    /// views' images fit.
+    #[serde(default = "default_ortho_image_memory")]
+    pub ortho_image_memory: u64,
+}
+
+fn default_ortho_image_memory() -> u64 {
+    DEFAULT_ORTHO_IMAGE_MEMORY
 }
 
 impl Default for MapSettings {
@@ -48,6 +56,7 @@ impl Default for MapSettings {
             dsm_resolution: None,
             max_hole_cells: DEFAULT_MAX_HOLE_CELLS,
             ortho_resolution: None,
+            ortho_image_memory: DEFAULT_ORTHO_IMAGE_MEMORY,
         }
     }
 }
@@ -146,10 +155,18 @@ pub struct OrthoReport {
     pub resolution_m: f64,
     pub width: usize,
     pub height: usize,
+    /// Views whose images were sampled.
     pub views: usize,
     pub counts: ortho::OrthoCounts,
+    /// Bands of rows coloured one after the other, each with its own views' images.
+    #[serde(default = "one_band")]
+    pub bands: usize,
     pub overviews: usize,
     pub bytes: u64,
+}
+
+fn one_band() -> usize {
+    1
 }
 
 /// A map on `grid` in `zone` as a Cloud-Optimized GeoTIFF; `vertical`: the CRS of its values
@@ -243,14 +260,17 @@ fn ortho_resolution(dsm: &DsmMap, settings: &MapSettings) -> Result<f64, SlrfErr
     }
 }
 
-/// Write `orthophoto.tif` into `out_dir`: the true orthophoto on `dsm` from `views`.
+/// Write `orthophoto.tif` into `out_dir`: the true orthophoto on `dsm` from the images of
+/// `cameras`, `load`ed band by band within `settings.ortho_image_memory`. Also returns the views
+/// whose images could not be read (by index, with the reason).
 pub fn write_orthophoto(
     out_dir: &Path,
     dsm: &DsmMap,
     origin: Geodetic,
-    views: &[ortho::OrthoView],
+    cameras: &[ortho::OrthoCamera],
+    load: &ortho::ImageLoader,
     settings: &MapSettings,
-) -> Result<OrthoReport, SlrfError> {
+) -> Result<(OrthoReport, Vec<(usize, String)>), SlrfError> {
     let cell = ortho_resolution(dsm, settings)?;
     let extent = |cells: usize| ((cells as f64 * dsm.grid.cell / cell).ceil() as usize).max(1);
     let grid = MapGrid {
@@ -274,35 +294,49 @@ pub fn write_orthophoto(
         values: &dsm.values,
         nodata: dsm::NODATA,
     };
-    let (pixels, counts) = ortho::true_orthophoto(&grid, &frame, &surface, views);
+    let image = ortho::true_orthophoto(
+        &grid,
+        &frame,
+        &surface,
+        cameras,
+        settings.ortho_image_memory,
+        load,
+    )
+    .map_err(|e| SlrfError::Setting(format!("{e}; raise --ortho-image-memory")))?;
+    if image.views_used == 0 {
+        return Err(SlrfError::Run("no image could be read".into()));
+    }
     let file = "orthophoto.tif";
     let summary = write_map(
         &out_dir.join(file),
         &grid,
         dsm.zone,
         None,
-        Pixels::Rgba8 { pixels },
+        Pixels::Rgba8 {
+            pixels: image.pixels,
+        },
     )?;
-    Ok(OrthoReport {
+    let report = OrthoReport {
         file: file.into(),
         epsg: dsm.zone.epsg(),
         resolution_m: cell,
         width: grid.width,
         height: grid.height,
-        views: views.len(),
-        counts,
+        views: image.views_used,
+        counts: image.counts,
+        bands: image.bands,
         overviews: summary.levels.len() - 1,
         bytes: summary.bytes,
-    })
+    };
+    Ok((report, image.unread))
 }
 
-/// Images held in memory for the orthophoto beyond this are refused (a note says so): the
-/// orthophoto samples every view at its working resolution.
-pub const MAX_ORTHO_IMAGE_BYTES: u64 = 8 << 30;
+/// The default of [`MapSettings::ortho_image_memory`]: 8 GiB.
+pub const DEFAULT_ORTHO_IMAGE_MEMORY: u64 = 8 << 30;
 
 /// The orthophoto of a run whose views are images of `scene`, with the cameras by view name:
-/// loads the images at the cameras' (working) resolution, skips those that cannot be read and
-/// says so in `notes`; an orthophoto that cannot be made is a note too.
+/// loads the images at the cameras' (working) resolution as the bands need them, skips those
+/// that cannot be read and says so in `notes`; an orthophoto that cannot be made is a note too.
 pub fn write_orthophoto_from_scene(
     out_dir: &Path,
     dsm: &DsmMap,
@@ -312,59 +346,44 @@ pub fn write_orthophoto_from_scene(
     settings: &MapSettings,
     notes: &mut Vec<String>,
 ) -> Option<OrthoReport> {
-    use rayon::prelude::*;
-    let bytes: u64 = cameras
+    let geometry: Vec<ortho::OrthoCamera> = cameras
         .iter()
-        .map(|(_, _, k)| 3 * k.width as u64 * k.height as u64)
-        .sum();
-    if bytes > MAX_ORTHO_IMAGE_BYTES {
-        notes.push(format!(
-            "orthophoto.tif not written: its {} images need {:.1} GB in memory (limit {:.0} GB); \
-             lower --max-side",
-            cameras.len(),
-            bytes as f64 / 1e9,
-            MAX_ORTHO_IMAGE_BYTES as f64 / 1e9
-        ));
-        return None;
-    }
-    let loaded: Vec<Result<geoff3d_core::predictor::RgbImage, String>> = cameras
-        .par_iter()
-        .map(|(name, _, k)| {
-            let view = scene
-                .view_by_name(name)
-                .ok_or_else(|| format!("{name}: not in the scene"))?;
-            let path = view
-                .image_path
-                .as_ref()
-                .ok_or_else(|| format!("{name}: no image file"))?;
-            geoff3d_io::rgb::read_rgb_at(path, k.width, k.height).map_err(|e| e.to_string())
-        })
+        .map(|&(_, c2w, k)| ortho::OrthoCamera { c2w, k })
         .collect();
-    let mut views = Vec::with_capacity(cameras.len());
-    let mut unread = Vec::new();
-    for ((_, c2w, k), image) in cameras.iter().zip(&loaded) {
-        match image {
-            Ok(image) => views.push(ortho::OrthoView {
-                c2w: *c2w,
-                k: *k,
-                image,
-            }),
-            Err(e) => unread.push(e.clone()),
+    let load = |i: usize| {
+        let (name, _, k) = cameras[i];
+        let view = scene
+            .view_by_name(name)
+            .ok_or_else(|| format!("{name}: not in the scene"))?;
+        let path = view
+            .image_path
+            .as_ref()
+            .ok_or_else(|| format!("{name}: no image file"))?;
+        geoff3d_io::rgb::read_rgb_at(path, k.width, k.height).map_err(|e| e.to_string())
+    };
+    match write_orthophoto(out_dir, dsm, origin, &geometry, &load, settings) {
+        Ok((report, unread)) => {
+            if !unread.is_empty() {
+                let reasons: Vec<&str> = unread.iter().map(|(_, e)| e.as_str()).collect();
+                notes.push(format!(
+                    "orthophoto: {} views left out, their images could not be read: {}",
+                    unread.len(),
+                    reasons.join("; ")
+                ));
+            }
+            if report.bands > 1 {
+                let all: u64 = geometry.iter().map(ortho::OrthoCamera::image_bytes).sum();
+                notes.push(format!(
+                    "orthophoto coloured in {} bands of rows: the images of all {} views need {}, \
+                     more than --ortho-image-memory ({}) allows at once",
+                    report.bands,
+                    geometry.len(),
+                    ortho::size_text(all),
+                    ortho::size_text(settings.ortho_image_memory)
+                ));
+            }
+            Some(report)
         }
-    }
-    if !unread.is_empty() {
-        notes.push(format!(
-            "orthophoto: {} views left out, their images could not be read: {}",
-            unread.len(),
-            unread.join("; ")
-        ));
-    }
-    if views.is_empty() {
-        notes.push("orthophoto.tif not written: no image could be read".into());
-        return None;
-    }
-    match write_orthophoto(out_dir, dsm, origin, &views, settings) {
-        Ok(r) => Some(r),
         Err(e) => {
             notes.push(format!("orthophoto.tif not written: {e}"));
             None

@@ -11,6 +11,11 @@
 //! that falls linearly to zero at c − BLEND_COSINE and towards its image border. Where every
 //! view that sees the point has it hidden, the most nadir one is used (counted in the
 //! report); a cell with no DSM height, or in no image, is transparent.
+//!
+//! The cells are coloured in bands of rows, each from the images of the views that can see
+//! it, loaded for the band and dropped after it, so a survey of any size needs only one band's
+//! images in memory ([`true_orthophoto`]'s budget). A cell's colour depends only on the views
+//! that can see it, so the bands give the pixels one pass over every row gives.
 
 use super::grid::MapGrid;
 use super::local_frame::LocalFrame;
@@ -27,12 +32,19 @@ const BORDER_FEATHER: f64 = 0.1;
 /// Bucket edge (in ortho cells) of the index of view footprints.
 const BUCKET: usize = 32;
 
-/// One view: pose (local ENU, camera to world), intrinsics and its image at those intrinsics'
-/// size.
-pub struct OrthoView<'a> {
+/// One view's camera: pose (local ENU, camera to world) and intrinsics; its image, loaded
+/// when a band needs it, is at those intrinsics' size.
+#[derive(Clone, Copy, Debug)]
+pub struct OrthoCamera {
     pub c2w: Se3,
     pub k: Pinhole,
-    pub image: &'a RgbImage,
+}
+
+impl OrthoCamera {
+    /// Bytes of its RGB image.
+    pub fn image_bytes(&self) -> u64 {
+        3 * self.k.width as u64 * self.k.height as u64
+    }
 }
 
 /// The DSM the orthophoto stands on.
@@ -83,29 +95,48 @@ struct Context<'a> {
     dsm_per_cell: f64,
     /// The DSM's highest height.
     top: f64,
-    views: Vec<Prepared<'a>>,
+    views: Vec<Prepared>,
 }
 
-struct Prepared<'a> {
-    view: &'a OrthoView<'a>,
+struct Prepared {
+    k: Pinhole,
     w2c: Se3,
     centre: Vec3,
 }
 
+/// The orthophoto's pixels and what made them.
+pub struct Orthophoto {
+    pub pixels: Vec<[u8; 4]>,
+    pub counts: OrthoCounts,
+    /// Bands of rows coloured one after the other (1: every image at once).
+    pub bands: usize,
+    /// Views whose image coloured (or could have coloured) some cell.
+    pub views_used: usize,
+    /// Views some band needed whose image could not be read, with the reason, by index.
+    pub unread: Vec<(usize, String)>,
+}
+
+/// A camera's image for a band, or why it cannot be read.
+pub type ImageLoader<'a> = dyn Fn(usize) -> Result<RgbImage, String> + Sync + 'a;
+
 /// Colour every cell of `grid` (which must share the DSM's west/north edges; its cells may be
-/// finer).
+/// finer) from the images of `cameras`, `load`ed band by band: each band of rows takes the
+/// images of the views that can see it, at most `image_budget` bytes of them. Fails when the
+/// views of one bucket row of cells alone need more.
 pub fn true_orthophoto(
     grid: &MapGrid,
     frame: &LocalFrame,
     dsm: &DsmSurface,
-    views: &[OrthoView],
-) -> (Vec<[u8; 4]>, OrthoCounts) {
-    let prepared: Vec<Prepared> = views
+    cameras: &[OrthoCamera],
+    image_budget: u64,
+    load: &ImageLoader,
+) -> Result<Orthophoto, String> {
+    let prepared: Vec<Prepared> = cameras
         .iter()
-        .map(|v| Prepared {
-            view: v,
-            w2c: v.c2w.inverse(),
-            centre: v.c2w.t,
+        .map(|c| Prepared {
+            k: c.k,
+            w2c: c.c2w.inverse(),
+            centre: c.c2w.t,
         })
         .collect();
     let dsm_per_cell = grid.cell / dsm.grid.cell;
@@ -120,42 +151,149 @@ pub fn true_orthophoto(
         views: prepared,
     };
     let across = grid.width.div_ceil(BUCKET);
-    let rows: Vec<(Vec<[u8; 4]>, OrthoCounts)> = (0..grid.height)
-        .into_par_iter()
-        .map(|y| {
-            let mut counts = OrthoCounts::default();
-            // One buffer of in-image views per row, not one allocation per cell.
-            let mut seen = Vec::new();
-            let row = (0..grid.width)
-                .map(|x| {
-                    let h = dsm.height_at_cell(
-                        ((x as f64 + 0.5) * dsm_per_cell) as i64,
-                        ((y as f64 + 0.5) * dsm_per_cell) as i64,
-                    );
-                    let Some(h) = h else {
-                        return [0; 4];
-                    };
-                    let candidates = &buckets[(y / BUCKET) * across + x / BUCKET];
-                    let cell = Cell {
-                        x: x as f64 + 0.5,
-                        y: y as f64 + 0.5,
-                        h,
-                    };
-                    colour_cell(&ctx, &cell, candidates, &mut seen, &mut counts)
-                })
-                .collect();
-            (row, counts)
+    let row_views: Vec<Vec<usize>> = buckets
+        .chunks(across)
+        .map(|row| {
+            let mut v: Vec<usize> = row.iter().flatten().copied().collect();
+            v.sort_unstable();
+            v.dedup();
+            v
         })
         .collect();
-    let mut counts = OrthoCounts::default();
-    let mut pixels = Vec::with_capacity(grid.width * grid.height);
-    for (row, c) in rows {
-        pixels.extend(row);
-        counts.cells_coloured += c.cells_coloured;
-        counts.cells_blended += c.cells_blended;
-        counts.cells_all_hidden += c.cells_all_hidden;
+    let bands = image_bands(&row_views, |i| cameras[i].image_bytes(), image_budget)?;
+    let mut out = Orthophoto {
+        pixels: Vec::with_capacity(grid.width * grid.height),
+        counts: OrthoCounts::default(),
+        bands: bands.len(),
+        views_used: 0,
+        unread: Vec::new(),
+    };
+    let mut used = vec![false; cameras.len()];
+    let mut unread = std::collections::BTreeMap::new();
+    for band in bands {
+        let mut needed: Vec<usize> = row_views[band.clone()].iter().flatten().copied().collect();
+        needed.sort_unstable();
+        needed.dedup();
+        let loaded: Vec<(usize, Result<RgbImage, String>)> =
+            needed.par_iter().map(|&i| (i, load(i))).collect();
+        let mut images: Vec<Option<&RgbImage>> = vec![None; cameras.len()];
+        for (i, image) in &loaded {
+            match image {
+                Ok(image) => {
+                    images[*i] = Some(image);
+                    used[*i] = true;
+                }
+                Err(e) => {
+                    unread.entry(*i).or_insert_with(|| e.clone());
+                }
+            }
+        }
+        let rows = (band.start * BUCKET)..(band.end * BUCKET).min(grid.height);
+        let coloured: Vec<(Vec<[u8; 4]>, OrthoCounts)> = rows
+            .into_par_iter()
+            .map(|y| {
+                let row_buckets = &buckets[(y / BUCKET) * across..][..across];
+                colour_row(&ctx, &images, row_buckets, grid.width, y)
+            })
+            .collect();
+        for (row, c) in coloured {
+            out.pixels.extend(row);
+            out.counts.cells_coloured += c.cells_coloured;
+            out.counts.cells_blended += c.cells_blended;
+            out.counts.cells_all_hidden += c.cells_all_hidden;
+        }
     }
-    (pixels, counts)
+    out.views_used = used.iter().filter(|&&u| u).count();
+    out.unread = unread.into_iter().collect();
+    Ok(out)
+}
+
+/// Consecutive bucket rows grouped into bands whose views' images fit `budget` bytes, each
+/// band as long as it can be.
+fn image_bands(
+    row_views: &[Vec<usize>],
+    bytes: impl Fn(usize) -> u64,
+    budget: u64,
+) -> Result<Vec<std::ops::Range<usize>>, String> {
+    let mut bands = Vec::new();
+    let mut start = 0;
+    let mut in_band = std::collections::BTreeSet::new();
+    let mut band_bytes = 0u64;
+    for (r, views) in row_views.iter().enumerate() {
+        let row_bytes: u64 = views.iter().map(|&i| bytes(i)).sum();
+        if row_bytes > budget {
+            return Err(format!(
+                "the {} views that see one block of {BUCKET} rows need {} of images, more than \
+                 the {} allowed",
+                views.len(),
+                size_text(row_bytes),
+                size_text(budget)
+            ));
+        }
+        let added: u64 = views
+            .iter()
+            .filter(|i| !in_band.contains(*i))
+            .map(|&i| bytes(i))
+            .sum();
+        if band_bytes + added > budget {
+            bands.push(start..r);
+            start = r;
+            in_band.clear();
+            band_bytes = row_bytes;
+        } else {
+            band_bytes += added;
+        }
+        in_band.extend(views.iter().copied());
+    }
+    if start < row_views.len() {
+        bands.push(start..row_views.len());
+    }
+    Ok(bands)
+}
+
+/// A size for messages, in GiB, MiB or KiB, whichever is at least one.
+pub fn size_text(bytes: u64) -> String {
+    let kib = bytes as f64 / 1024.0;
+    if kib >= 1024.0 * 1024.0 {
+        format!("{:.2} GiB", kib / (1024.0 * 1024.0))
+    } else if kib >= 1024.0 {
+        format!("{:.1} MiB", kib / 1024.0)
+    } else {
+        format!("{kib:.1} KiB")
+    }
+}
+
+/// One row of cells; `row_buckets`: the views that may see each bucket along it, of which
+/// those with an image in `images` colour it.
+fn colour_row(
+    ctx: &Context,
+    images: &[Option<&RgbImage>],
+    row_buckets: &[Vec<usize>],
+    width: usize,
+    y: usize,
+) -> (Vec<[u8; 4]>, OrthoCounts) {
+    let mut counts = OrthoCounts::default();
+    // One buffer of in-image views per row, not one allocation per cell.
+    let mut seen = Vec::new();
+    let row = (0..width)
+        .map(|x| {
+            let h = ctx.dsm.height_at_cell(
+                ((x as f64 + 0.5) * ctx.dsm_per_cell) as i64,
+                ((y as f64 + 0.5) * ctx.dsm_per_cell) as i64,
+            );
+            let Some(h) = h else {
+                return [0; 4];
+            };
+            let cell = Cell {
+                x: x as f64 + 0.5,
+                y: y as f64 + 0.5,
+                h,
+            };
+            let candidates = &row_buckets[x / BUCKET];
+            colour_cell(ctx, images, &cell, candidates, &mut seen, &mut counts)
+        })
+        .collect();
+    (row, counts)
 }
 
 /// An ortho cell: fractional ortho-grid coordinates of its centre and its DSM height.
@@ -197,7 +335,7 @@ fn footprint_buckets(
 /// projects inside, or the corners' projections straddle the image (a box larger than the
 /// footprint). Conservative: false positives only cost time.
 fn may_see(v: &Prepared, corners: &[Vec3]) -> bool {
-    let (w, h) = (v.view.k.width as f64, v.view.k.height as f64);
+    let (w, h) = (v.k.width as f64, v.k.height as f64);
     let mut lo = [f64::INFINITY; 2];
     let mut hi = [f64::NEG_INFINITY; 2];
     for c in corners {
@@ -206,35 +344,37 @@ fn may_see(v: &Prepared, corners: &[Vec3]) -> bool {
             // A corner behind the camera: the box is large or beside it; keep the view.
             return true;
         }
-        let (u, vv) = (
-            v.view.k.fx * p.x / p.z + v.view.k.cx,
-            v.view.k.fy * p.y / p.z + v.view.k.cy,
-        );
+        let (u, vv) = (v.k.fx * p.x / p.z + v.k.cx, v.k.fy * p.y / p.z + v.k.cy);
         lo = [lo[0].min(u), lo[1].min(vv)];
         hi = [hi[0].max(u), hi[1].max(vv)];
     }
     hi[0] >= 0.0 && hi[1] >= 0.0 && lo[0] < w && lo[1] < h
 }
 
-fn colour_cell(
+/// A view the cell's point falls in: nadir cosine, view index, image position, image.
+type InImage<'a> = (f64, usize, f64, f64, &'a RgbImage);
+
+fn colour_cell<'a>(
     ctx: &Context,
+    images: &[Option<&'a RgbImage>],
     cell: &Cell,
     candidates: &[usize],
-    seen: &mut Vec<(f64, usize, f64, f64)>,
+    seen: &mut Vec<InImage<'a>>,
     counts: &mut OrthoCounts,
 ) -> [u8; 4] {
     let (frame, views) = (ctx.frame, &ctx.views);
     let p = frame.at(cell.x, cell.y, cell.h);
     // In-image views with their nadir cosine and image position, most nadir first.
     seen.clear();
+    // Views without an image (another band's, or unreadable) are not candidates.
     seen.extend(candidates.iter().filter_map(|&i| {
+        let image = images[i]?;
         let v = &views[i];
         let q = v.w2c.apply(&p);
-        let (u, vv) = v.view.k.project(&q)?;
-        let inside =
-            u >= 0.0 && vv >= 0.0 && u < v.view.k.width as f64 && vv < v.view.k.height as f64;
+        let (u, vv) = v.k.project(&q)?;
+        let inside = u >= 0.0 && vv >= 0.0 && u < v.k.width as f64 && vv < v.k.height as f64;
         let to_cam = v.centre - p;
-        inside.then(|| (to_cam.z / to_cam.norm(), i, u, vv))
+        inside.then(|| (to_cam.z / to_cam.norm(), i, u, vv, image))
     }));
     if seen.is_empty() {
         return [0; 4];
@@ -243,7 +383,7 @@ fn colour_cell(
     let to_cells = frame.cells_per_metre(cell.x, cell.y, cell.h);
     let mut best: Option<f64> = None;
     let (mut sum, mut weights, mut used) = ([0f64; 3], 0f64, 0usize);
-    for &(cosine, i, u, v) in seen.iter() {
+    for &(cosine, i, u, v, image) in seen.iter() {
         if best.is_some_and(|b| cosine < b - BLEND_COSINE) {
             break;
         }
@@ -251,12 +391,12 @@ fn colour_cell(
             continue;
         }
         let b = *best.get_or_insert(cosine);
-        let k = &views[i].view.k;
+        let k = &views[i].k;
         let border = (u.min(k.width as f64 - u).min(v).min(k.height as f64 - v)
             / (BORDER_FEATHER * k.width.min(k.height) as f64))
             .clamp(1e-3, 1.0);
         let w = border * ((cosine - (b - BLEND_COSINE)) / BLEND_COSINE).clamp(1e-3, 1.0);
-        let c = bilinear(views[i].view.image, u, v);
+        let c = bilinear(image, u, v);
         for ch in 0..3 {
             sum[ch] += w * c[ch];
         }
@@ -266,8 +406,8 @@ fn colour_cell(
     counts.cells_coloured += 1;
     if used == 0 {
         counts.cells_all_hidden += 1;
-        let (_, i, u, v) = seen[0];
-        let c = bilinear(views[i].view.image, u, v);
+        let (_, _, u, v, image) = seen[0];
+        let c = bilinear(image, u, v);
         return [
             c[0].round() as u8,
             c[1].round() as u8,
@@ -388,4 +528,130 @@ fn bilinear(img: &RgbImage, u: f64, v: f64) -> [f64; 3] {
             + (at(x0, y0 + 1, ch) * (1.0 - tx) + at(x0 + 1, y0 + 1, ch) * tx) * ty;
     }
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use geoff3d_core::utm::{to_utm_in_zone, UtmZone};
+    use geoff3d_core::{Geodetic, Mat3};
+
+    #[test]
+    fn bands_are_as_long_as_their_images_allow() {
+        let rows = vec![vec![0, 1], vec![1, 2], vec![2, 3], vec![3]];
+        let one = |_: usize| 1;
+        assert_eq!(image_bands(&rows, one, 2).unwrap(), vec![0..1, 1..2, 2..4]);
+        assert_eq!(image_bands(&rows, one, 3).unwrap(), vec![0..2, 2..4]);
+        assert_eq!(image_bands(&rows, one, 4).unwrap(), vec![0..4]);
+        let err = image_bands(&rows, one, 1).unwrap_err();
+        assert!(err.contains("the 2 views that see one block"), "{err}");
+        assert_eq!(image_bands(&[], one, 1).unwrap(), vec![]);
+    }
+
+    /// Twelve nadir cameras 80 m over a 200 m × 150 m DSM with a 12 m block in it.
+    struct Survey {
+        grid: MapGrid,
+        frame: LocalFrame,
+        values: Vec<f32>,
+        cameras: Vec<OrthoCamera>,
+        images: Vec<RgbImage>,
+    }
+
+    fn survey() -> Survey {
+        let origin = Geodetic::new(45.03, 7.62, 250.0);
+        let zone = UtmZone::for_position(origin.lat, origin.lon);
+        let o = to_utm_in_zone(&origin, zone);
+        let grid = MapGrid {
+            west: o.easting - 100.0,
+            north: o.northing + 75.0,
+            cell: 0.5,
+            width: 400,
+            height: 300,
+        };
+        let frame = LocalFrame::new(&grid, zone, origin);
+        let values = (0..grid.width * grid.height)
+            .map(|i| {
+                let (x, y) = (i % grid.width, i / grid.width);
+                let block = (150..190).contains(&x) && (120..160).contains(&y);
+                let ground = 250.0 + 0.3 * ((x as f32 * 0.05).sin() + (y as f32 * 0.07).cos());
+                if (300..310).contains(&x) && (40..45).contains(&y) {
+                    f32::NAN // no height there
+                } else if block {
+                    ground + 12.0
+                } else {
+                    ground
+                }
+            })
+            .collect();
+        // Nadir: camera x east, y south, z down.
+        let down = Mat3::new(1.0, 0.0, 0.0, 0.0, -1.0, 0.0, 0.0, 0.0, -1.0);
+        let k = Pinhole::from_hfov_deg(60.0, 64, 48);
+        let mut cameras = Vec::new();
+        for y in [-50.0, 0.0, 50.0] {
+            for x in [-75.0, -25.0, 25.0, 75.0] {
+                cameras.push(OrthoCamera {
+                    c2w: Se3::new(down, Vec3::new(x, y, 80.0)),
+                    k,
+                });
+            }
+        }
+        let images = (0..cameras.len())
+            .map(|i| RgbImage {
+                width: 64,
+                height: 48,
+                data: (0..64 * 48 * 3)
+                    .map(|j| ((j / 3 % 64 * 7 + j / 192 * 13 + i * 29 + j % 3 * 50) % 256) as u8)
+                    .collect(),
+            })
+            .collect();
+        Survey {
+            grid,
+            frame,
+            values,
+            cameras,
+            images,
+        }
+    }
+
+    #[test]
+    fn bands_of_rows_give_the_pixels_of_one_pass() {
+        let s = survey();
+        let dsm = DsmSurface {
+            grid: &s.grid,
+            values: &s.values,
+            nodata: -9999.0,
+        };
+        let unreadable = 5;
+        let loads = std::sync::atomic::AtomicUsize::new(0);
+        let load = |i: usize| {
+            loads.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+            if i == unreadable {
+                Err("IMG_0005.JPG: truncated".to_string())
+            } else {
+                Ok(s.images[i].clone())
+            }
+        };
+        let run = |budget: u64| true_orthophoto(&s.grid, &s.frame, &dsm, &s.cameras, budget, &load);
+        let whole = run(u64::MAX).unwrap();
+        assert_eq!(whole.bands, 1);
+        assert_eq!(loads.swap(0, std::sync::atomic::Ordering::Relaxed), 12);
+        assert!(whole.counts.cells_coloured > 100_000, "{:?}", whole.counts);
+        assert!(whole.counts.cells_blended > 0 && whole.counts.cells_all_hidden > 0);
+        assert_eq!(whole.views_used, 11);
+        assert_eq!(
+            whole.unread,
+            vec![(5, "IMG_0005.JPG: truncated".to_string())]
+        );
+        // Eight images at a time: the rows come in several bands, some images loaded twice.
+        let banded = run(8 * s.cameras[0].image_bytes()).unwrap();
+        assert!(banded.bands > 1, "{} bands", banded.bands);
+        assert!(loads.load(std::sync::atomic::Ordering::Relaxed) > 12);
+        assert!(banded.pixels == whole.pixels, "banded pixels differ");
+        assert_eq!(banded.counts, whole.counts);
+        assert_eq!(banded.views_used, whole.views_used);
+        assert_eq!(banded.unread, whole.unread);
+        // Less than one bucket row's views: refused, saying why.
+        let err = run(2 * s.cameras[0].image_bytes()).err().unwrap();
+        assert!(err.contains("KiB of images, more than the 18.0 KiB allowed"), "{err}");
+    }
 }
