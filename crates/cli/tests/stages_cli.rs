@@ -149,6 +149,11 @@ fn staged_run_is_byte_identical_to_one_process() {
     same_outputs(&whole, &staged);
     let report = std::fs::read_to_string(staged.join("report.json")).unwrap();
     assert!(report.contains(&format!("fused in {n} bands")), "{report}");
+    // The finish took the alignment `run align` computed.
+    assert!(
+        report.contains("alignment taken from chunks/aligned.json"),
+        "{report}"
+    );
     // Sequential propagation cannot be staged.
     let fail = geoff3d()
         .args(["run", "prepare"])

@@ -460,3 +460,47 @@ fn the_task_graph_follows_the_levels_and_the_shared_views() {
         .unwrap_err();
     assert!(e.to_string().contains("--propagation-order level"), "{e}");
 }
+
+#[test]
+fn a_resumed_run_takes_its_recorded_alignment_only_for_the_same_inputs() {
+    let (scene, plan) = load();
+    let p = SimulatedPredictor::new(&scene, Profile::anchored()).unwrap();
+    let s = RunSettings::with_align(geoff3d_slrf::run::AlignChoice::Ga, 7);
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path();
+    let reused = |r: &RunReport| r.notes.iter().any(|n| n.contains("alignment taken from"));
+    let first = run(&scene, &plan, &p, &s, out, OutputMode::Fresh).unwrap();
+    assert!(!reused(&first), "{:?}", first.notes);
+    let before = files_of(out);
+    // Every chunk kept: the recorded alignment is taken, and gives the same bytes.
+    std::fs::remove_file(out.join("points.ply")).unwrap();
+    let again = run(&scene, &plan, &p, &s, out, OutputMode::Resume).unwrap();
+    assert!(reused(&again), "{:?}", again.notes);
+    assert!(
+        files_of(out) == before,
+        "outputs differ with the recorded alignment"
+    );
+    // Other edge estimator (not part of the chunks' fingerprint): aligned again.
+    let mut other = s.clone();
+    other.edge = geoff3d_slrf::align::estimate::Estimator::Sim3;
+    let r = run(&scene, &plan, &p, &other, out, OutputMode::Resume).unwrap();
+    assert!(!reused(&r), "{:?}", r.notes);
+    // A moved translation prior: aligned again.
+    let mut moved = scene.clone();
+    let view = moved
+        .views
+        .iter_mut()
+        .find(|v| v.translation_prior.is_some())
+        .unwrap();
+    view.translation_prior = view.translation_prior.map(|t| t + geoff3d_core::Vec3::x());
+    let r = run(&moved, &plan, &p, &other, out, OutputMode::Resume).unwrap();
+    assert!(!reused(&r), "{:?}", r.notes);
+    // A damaged record is computed again: the first run's bytes.
+    std::fs::write(out.join("chunks/aligned.json"), "{").unwrap();
+    let r = run(&scene, &plan, &p, &s, out, OutputMode::Resume).unwrap();
+    assert!(!reused(&r), "{:?}", r.notes);
+    assert!(
+        files_of(out) == before,
+        "outputs differ after aligning again"
+    );
+}

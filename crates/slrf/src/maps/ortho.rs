@@ -652,6 +652,9 @@ mod tests {
         assert_eq!(banded.unread, whole.unread);
         // Less than one bucket row's views: refused, saying why.
         let err = run(2 * s.cameras[0].image_bytes()).err().unwrap();
-        assert!(err.contains("KiB of images, more than the 18.0 KiB allowed"), "{err}");
+        assert!(
+            err.contains("KiB of images, more than the 18.0 KiB allowed"),
+            "{err}"
+        );
     }
 }

@@ -3,6 +3,7 @@
 //! Every stage reads what the previous one wrote to `OUT/chunks/`, so a run that resumes from
 //! the artifacts produces byte-identical outputs.
 
+mod aligned_record;
 pub mod decode_check;
 pub mod depth_cache;
 pub mod fusion;
@@ -474,7 +475,23 @@ pub(crate) fn run_until_aligned(
     progress(&Progress::Stage("alignment"));
     let store = ChunkStore::new(chunks_dir.clone());
     let t0 = Instant::now();
-    let aligned = align_chunks(req, &inferred.outcomes, &store)?;
+    let mut notes = notes;
+    let key = aligned_record::alignment_key(req, &fp, &inferred.outcomes);
+    let aligned = match aligned_record::read(&chunks_dir, &key, req.plan.chunks.len()) {
+        Some(recorded) => {
+            notes.push(format!(
+                "alignment taken from chunks/{}: computed before for the same chunks, \
+                 priors and settings",
+                aligned_record::ALIGNED_FILE
+            ));
+            recorded
+        }
+        None => {
+            let aligned = align_chunks(req, &inferred.outcomes, &store)?;
+            aligned_record::write(&chunks_dir, &key, &aligned)?;
+            aligned
+        }
+    };
     timings.alignment = t0.elapsed().as_secs_f64();
     let adjacency: Vec<[usize; 2]> = req
         .plan
