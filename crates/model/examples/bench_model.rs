@@ -129,16 +129,9 @@ fn linear_case(m: usize, k: usize, n: usize) {
     let x = Tensor::from_vec(uniform(m * k), (1, m, k), &Device::Cpu).expect("x");
     let w = Tensor::from_vec(uniform(n * k), (n, k), &Device::Cpu).expect("w");
     let layer = candle_nn::Linear::new(w, None);
-    layer.forward(&x).expect("linear");
-    let mut times: Vec<f64> = (0..7)
-        .map(|_| {
-            let t = Instant::now();
-            layer.forward(&x).expect("linear");
-            t.elapsed().as_secs_f64()
-        })
-        .collect();
-    times.sort_by(|a, b| a.total_cmp(b));
-    let median = times[3];
+    let median = median_secs(7, || {
+        layer.forward(&x).expect("linear");
+    });
     println!(
         "| gemm_{m}x{k}x{n} | median {:.2} ms | {:.1} GFLOP/s |",
         median * 1e3,
@@ -153,24 +146,14 @@ fn conv3x3_case([b, c, h, w]: [usize; 4], cout: usize) {
     let weight =
         Tensor::from_vec(uniform(cout * 9 * c), (cout, 9 * c), &Device::Cpu).expect("weight");
     let bias = Tensor::from_vec(uniform(cout), cout, &Device::Cpu).expect("bias");
-    let run = || {
+    let median = median_secs(7, || {
         x.apply_op3_no_bwd(
             &weight,
             &bias,
             &geoff3d_model::conv3x3_cpu::Conv3x3Replicate,
         )
-        .expect("conv3x3")
-    };
-    run();
-    let mut times: Vec<f64> = (0..7)
-        .map(|_| {
-            let t = Instant::now();
-            run();
-            t.elapsed().as_secs_f64()
-        })
-        .collect();
-    times.sort_by(|a, b| a.total_cmp(b));
-    let median = times[3];
+        .expect("conv3x3");
+    });
     println!(
         "| conv3x3_{b}x{c}x{h}x{w}x{cout} | median {:.2} ms | {:.1} GFLOP/s |",
         median * 1e3,
