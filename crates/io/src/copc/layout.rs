@@ -227,23 +227,21 @@ impl Layout {
         &self,
         records: impl ExactSizeIterator<Item = PointRecord>,
     ) -> std::io::Result<Vec<u8>> {
-        let mut raw = Vec::with_capacity(records.len() * self.record_len());
-        for r in records {
-            for v in r.xyz {
-                raw.extend(v.to_le_bytes());
+        // Every field this writer leaves at zero stays as the buffer starts; the record is
+        // X, Y, Z (i32), intensity, return byte, classification flags, class, user data, scan
+        // angle, point source id, GPS time, then R, G, B (u16) in point format 7.
+        let len = self.record_len();
+        let mut raw = vec![0u8; records.len() * len];
+        for (dst, r) in raw.chunks_exact_mut(len).zip(records) {
+            for (k, v) in r.xyz.iter().enumerate() {
+                dst[4 * k..4 * k + 4].copy_from_slice(&v.to_le_bytes());
             }
-            raw.extend(0u16.to_le_bytes()); // intensity
-            raw.push(0x11); // return 1 of 1
-            raw.push(0); // classification flags, scanner channel, scan direction, edge
-            raw.push(0); // class 0: never classified
-            raw.push(0); // user data
-            raw.extend(0i16.to_le_bytes()); // scan angle
-            raw.extend(0u16.to_le_bytes()); // point source id
-            raw.extend(0f64.to_le_bytes()); // GPS time
+            dst[14] = 0x11; // return 1 of 1
             if self.format == 7 {
                 // 8-bit colours spread over the 16-bit range (LAS convention), as in points.laz.
-                for c in r.rgb.unwrap_or_default() {
-                    raw.extend((u16::from(c) * 257).to_le_bytes());
+                for (k, c) in r.rgb.unwrap_or_default().into_iter().enumerate() {
+                    dst[30 + 2 * k..32 + 2 * k]
+                        .copy_from_slice(&(u16::from(c) * 257).to_le_bytes());
                 }
             }
         }

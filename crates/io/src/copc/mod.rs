@@ -75,16 +75,24 @@ pub fn write_copc(
     let stored = |i: usize| -> [f64; 3] {
         std::array::from_fn(|k| offsets[k] + f64::from(quantised[i][k]) * LAS_SCALE)
     };
-    let (min, max) = (0..points.len()).map(stored).fold(
-        ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3]),
-        |(mut lo, mut hi), p| {
+    // Minima and maxima are exact in any order, so the parallel fold is the serial one.
+    let empty = || ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3]);
+    let (min, max) = (0..points.len())
+        .into_par_iter()
+        .fold(empty, |(mut lo, mut hi), i| {
+            let p = stored(i);
             for k in 0..3 {
                 lo[k] = lo[k].min(p[k]);
                 hi[k] = hi[k].max(p[k]);
             }
             (lo, hi)
-        },
-    );
+        })
+        .reduce(empty, |(lo, hi), (l2, h2)| {
+            (
+                std::array::from_fn(|k| lo[k].min(l2[k])),
+                std::array::from_fn(|k| hi[k].max(h2[k])),
+            )
+        });
     let cube = Cube::around(min, max);
     let deepest = octree::deepest_level(&cube, LAS_SCALE);
     let nodes = octree::build(points.len(), stored, &cube, deepest);

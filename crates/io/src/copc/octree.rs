@@ -242,21 +242,21 @@ fn levels(
             .into_par_iter()
             .for_each(|run| place_level(run, level, shift, last));
     }
-    let mut nodes: Vec<Node> = Vec::new();
-    for level in 0..=deepest {
-        let first = nodes.len();
-        for s in sorted.iter().filter(|s| u32::from(s.level) == level) {
-            let key = node_of(s.code, level);
-            match nodes[first..].last_mut() {
-                Some(node) if node.key == key => node.points.push(s.index),
-                _ => nodes.push(Node {
-                    key,
-                    points: vec![s.index],
-                }),
-            }
+    // One pass: each level's nodes come in Morton order, as the sorted points do.
+    let mut per_level: Vec<Vec<Node>> = vec![Vec::new(); deepest as usize + 1];
+    for s in &sorted {
+        let level = u32::from(s.level);
+        let key = node_of(s.code, level);
+        let nodes = &mut per_level[s.level as usize];
+        match nodes.last_mut() {
+            Some(node) if node.key == key => node.points.push(s.index),
+            _ => nodes.push(Node {
+                key,
+                points: vec![s.index],
+            }),
         }
     }
-    nodes
+    per_level.into_iter().flatten().collect()
 }
 
 fn parent(key: NodeKey) -> NodeKey {
