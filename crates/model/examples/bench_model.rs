@@ -66,6 +66,12 @@ fn option(args: &[String], flag: &str) -> Option<String> {
     })
 }
 
+/// The N sizes of a case name's `AxBx…` part (`form` names them in the panic message).
+fn case_dims<const N: usize>(dims: &str, form: &str) -> [usize; N] {
+    let d: Vec<usize> = dims.split('x').map(|v| v.parse().expect(form)).collect();
+    d.try_into().unwrap_or_else(|_| panic!("{form}"))
+}
+
 /// Median seconds of `runs` calls after one warm-up.
 fn median_secs(runs: usize, mut f: impl FnMut()) -> f64 {
     f();
@@ -241,21 +247,13 @@ fn main() {
         return;
     }
     if let Some(dims) = case.strip_prefix("gemm_") {
-        let d: Vec<usize> = dims
-            .split('x')
-            .map(|v| v.parse().expect("gemm_MxKxN"))
-            .collect();
-        assert_eq!(d.len(), 3, "gemm_MxKxN");
-        linear_case(d[0], d[1], d[2]);
+        let [m, k, n] = case_dims(dims, "gemm_MxKxN");
+        linear_case(m, k, n);
         return;
     }
     if let Some(dims) = case.strip_prefix("conv3x3_") {
-        let d: Vec<usize> = dims
-            .split('x')
-            .map(|v| v.parse().expect("conv3x3_BxCxHxWxCOUT"))
-            .collect();
-        assert_eq!(d.len(), 5, "conv3x3_BxCxHxWxCOUT");
-        conv3x3_case([d[0], d[1], d[2], d[3]], d[4]);
+        let [b, c, h, w, cout] = case_dims(dims, "conv3x3_BxCxHxWxCOUT");
+        conv3x3_case([b, c, h, w], cout);
         return;
     }
     let t0 = Instant::now();
