@@ -186,6 +186,34 @@ fn reconstruct_writes_the_maps_and_export_remakes_them() {
     assert!(!fail.status.success());
     let err = String::from_utf8_lossy(&fail.stderr);
     assert!(err.contains("raise --ortho-image-memory"), "{err}");
+    // No image readable: refused, with the first reason.
+    let blind = dir.path().join("blind");
+    for sub in ["", "cams", "depth", "images"] {
+        std::fs::create_dir_all(blind.join(sub)).unwrap();
+        for entry in std::fs::read_dir(scene.join(sub)).unwrap() {
+            let entry = entry.unwrap();
+            if entry.file_type().unwrap().is_file() {
+                let to = blind.join(sub).join(entry.file_name());
+                if sub == "images" {
+                    std::fs::write(to, b"not an image").unwrap();
+                } else {
+                    std::fs::copy(entry.path(), to).unwrap();
+                }
+            }
+        }
+    }
+    let fail = geoff3d()
+        .args(["export", "ortho", "--scene"])
+        .arg(&blind)
+        .arg(&run)
+        .output()
+        .unwrap();
+    assert!(!fail.status.success());
+    let err = String::from_utf8_lossy(&fail.stderr);
+    assert!(
+        err.contains("images it needs could be read (the first: "),
+        "{err}"
+    );
     let fail = geoff3d()
         .args(["export", "ortho", "--ortho-image-memory", "0"])
         .arg(&run)

@@ -303,8 +303,11 @@ pub fn write_orthophoto(
         load,
     )
     .map_err(|e| SlrfError::Setting(format!("{e}; raise --ortho-image-memory")))?;
-    if image.views_used == 0 {
-        return Err(SlrfError::Run("no image could be read".into()));
+    if let (0, Some((_, first))) = (image.views_used, image.unread.first()) {
+        return Err(SlrfError::Run(format!(
+            "none of the {} images it needs could be read (the first: {first})",
+            image.unread.len()
+        )));
     }
     let file = "orthophoto.tif";
     let summary = write_map(
