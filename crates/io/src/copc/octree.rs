@@ -245,9 +245,8 @@ fn levels(
     // One pass: each level's nodes come in Morton order, as the sorted points do.
     let mut per_level: Vec<Vec<Node>> = vec![Vec::new(); deepest as usize + 1];
     for s in &sorted {
-        let level = u32::from(s.level);
-        let key = node_of(s.code, level);
-        let nodes = &mut per_level[s.level as usize];
+        let key = node_of(s.code, u32::from(s.level));
+        let nodes = &mut per_level[usize::from(s.level)];
         match nodes.last_mut() {
             Some(node) if node.key == key => node.points.push(s.index),
             _ => nodes.push(Node {

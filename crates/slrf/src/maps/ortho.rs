@@ -171,11 +171,8 @@ pub fn true_orthophoto(
     let mut used = vec![false; cameras.len()];
     let mut unread = std::collections::BTreeMap::new();
     for band in bands {
-        let mut needed: Vec<usize> = row_views[band.clone()].iter().flatten().copied().collect();
-        needed.sort_unstable();
-        needed.dedup();
         let loaded: Vec<(usize, Result<RgbImage, String>)> =
-            needed.par_iter().map(|&i| (i, load(i))).collect();
+            band.views.par_iter().map(|&i| (i, load(i))).collect();
         let mut images: Vec<Option<&RgbImage>> = vec![None; cameras.len()];
         for (i, image) in &loaded {
             match image {
@@ -188,7 +185,7 @@ pub fn true_orthophoto(
                 }
             }
         }
-        let rows = (band.start * BUCKET)..(band.end * BUCKET).min(grid.height);
+        let rows = (band.rows.start * BUCKET)..(band.rows.end * BUCKET).min(grid.height);
         let coloured: Vec<(Vec<[u8; 4]>, OrthoCounts)> = rows
             .into_par_iter()
             .map(|y| {
@@ -208,16 +205,27 @@ pub fn true_orthophoto(
     Ok(out)
 }
 
+/// A band: consecutive bucket rows and the views that may see them, ascending.
+#[derive(Debug, PartialEq)]
+struct ImageBand {
+    rows: std::ops::Range<usize>,
+    views: Vec<usize>,
+}
+
 /// Consecutive bucket rows grouped into bands whose views' images fit `budget` bytes, each
 /// band as long as it can be.
 fn image_bands(
     row_views: &[Vec<usize>],
     bytes: impl Fn(usize) -> u64,
     budget: u64,
-) -> Result<Vec<std::ops::Range<usize>>, String> {
+) -> Result<Vec<ImageBand>, String> {
     let mut bands = Vec::new();
     let mut start = 0;
     let mut in_band = std::collections::BTreeSet::new();
+    let close = |rows, in_band: &mut std::collections::BTreeSet<usize>| ImageBand {
+        rows,
+        views: std::mem::take(in_band).into_iter().collect(),
+    };
     let mut band_bytes = 0u64;
     for (r, views) in row_views.iter().enumerate() {
         let row_bytes: u64 = views.iter().map(|&i| bytes(i)).sum();
@@ -236,9 +244,8 @@ fn image_bands(
             .map(|&i| bytes(i))
             .sum();
         if band_bytes + added > budget {
-            bands.push(start..r);
+            bands.push(close(start..r, &mut in_band));
             start = r;
-            in_band.clear();
             band_bytes = row_bytes;
         } else {
             band_bytes += added;
@@ -246,7 +253,7 @@ fn image_bands(
         in_band.extend(views.iter().copied());
     }
     if start < row_views.len() {
-        bands.push(start..row_views.len());
+        bands.push(close(start..row_views.len(), &mut in_band));
     }
     Ok(bands)
 }
@@ -540,9 +547,16 @@ mod tests {
     fn bands_are_as_long_as_their_images_allow() {
         let rows = vec![vec![0, 1], vec![1, 2], vec![2, 3], vec![3]];
         let one = |_: usize| 1;
-        assert_eq!(image_bands(&rows, one, 2).unwrap(), vec![0..1, 1..2, 2..4]);
-        assert_eq!(image_bands(&rows, one, 3).unwrap(), vec![0..2, 2..4]);
-        assert_eq!(image_bands(&rows, one, 4).unwrap(), vec![0..4]);
+        let cut = |budget| -> Vec<_> {
+            let bands = image_bands(&rows, one, budget).unwrap();
+            bands.into_iter().map(|b| (b.rows, b.views)).collect()
+        };
+        assert_eq!(
+            cut(2),
+            vec![(0..1, vec![0, 1]), (1..2, vec![1, 2]), (2..4, vec![2, 3])]
+        );
+        assert_eq!(cut(3), vec![(0..2, vec![0, 1, 2]), (2..4, vec![2, 3])]);
+        assert_eq!(cut(4), vec![(0..4, vec![0, 1, 2, 3])]);
         let err = image_bands(&rows, one, 1).unwrap_err();
         assert!(err.contains("the 2 views that see one block"), "{err}");
         assert_eq!(image_bands(&[], one, 1).unwrap(), vec![]);
