@@ -2,7 +2,8 @@
 //! `geoff3d reconstruct --propagation-order level` in one process, whatever order the chunks of
 //! a level run in; a chunk waits for its dependencies, a chunk run twice is kept, a chunk
 //! predicted again writes the same artifact, and `finish` refuses an unfinished run. Fused as
-//! band tasks (`run align`, `run fuse`, in any order), the outputs are the same bytes again.
+//! band tasks (`run align`, `run fuse`, in any order), the outputs are the same bytes again; with
+//! the orthophoto coloured in part tasks (`run finish --ortho-bands`, `run ortho`) too.
 
 mod common;
 
@@ -154,6 +155,60 @@ fn staged_run_is_byte_identical_to_one_process() {
         report.contains("alignment taken from chunks/aligned.json"),
         "{report}"
     );
+    // The orthophoto as part tasks: the finish leaves it to them, the parts run in reverse
+    // order but part 0, which the assembly colours itself: the same bytes again.
+    ok(&run_stage("finish", &staged, &["--ortho-bands", "3"]));
+    assert!(!staged.join("orthophoto.tif").exists());
+    let report = std::fs::read_to_string(staged.join("report.json")).unwrap();
+    assert!(report.contains("orthophoto.tif left to"), "{report}");
+    let plan: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(staged.join("maps/ortho.json")).unwrap())
+            .unwrap();
+    let parts = plan["parts"].as_array().unwrap().len();
+    assert!((2..=3).contains(&parts), "{plan}");
+    let fail = run_stage("ortho", &staged, &[parts.to_string()]);
+    assert!(String::from_utf8_lossy(&fail.stderr).contains("parts 0 to"));
+    for p in (1..parts).rev() {
+        let out = ok(&run_stage("ortho", &staged, &[p.to_string()]));
+        assert!(out.contains("coloured from"), "{out}");
+    }
+    let again = ok(&run_stage("ortho", &staged, &["1"]));
+    assert!(again.contains("kept"), "{again}");
+    let out = ok(&run_stage("ortho", &staged, NO_ARGS));
+    assert!(
+        out.contains(&format!("{} of {parts} parts from tasks", parts - 1)),
+        "{out}"
+    );
+    same_outputs(&whole, &staged);
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(staged.join("report.json")).unwrap())
+            .unwrap();
+    assert!(report["outputs"]["files"]
+        .as_array()
+        .unwrap()
+        .contains(&"orthophoto.tif".into()));
+    assert!(report["outputs"]["ortho"]["width"].as_u64().is_some());
+    let notes = report["notes"].to_string();
+    assert!(!notes.contains("left to"), "{notes}");
+    assert!(
+        notes.contains(&format!("coloured in {parts} parts")),
+        "{notes}"
+    );
+    // Parts of another DSM or other cameras are refused.
+    let cameras = staged.join("cameras.json");
+    let text = std::fs::read_to_string(&cameras).unwrap();
+    std::fs::write(&cameras, format!("{text} ")).unwrap();
+    let fail = run_stage("ortho", &staged, &["0"]);
+    assert!(
+        String::from_utf8_lossy(&fail.stderr).contains("made for another dsm.tif or cameras.json"),
+        "{}",
+        String::from_utf8_lossy(&fail.stderr)
+    );
+    std::fs::write(&cameras, text).unwrap();
+    // A finish that makes the orthophoto itself removes the plan.
+    ok(&run_stage("finish", &staged, NO_ARGS));
+    assert!(!staged.join("maps/ortho.json").exists());
+    same_outputs(&whole, &staged);
     // Sequential propagation cannot be staged.
     let fail = geoff3d()
         .args(["run", "prepare"])

@@ -57,6 +57,7 @@ fn run(
         mode,
         timings_before: vec![],
         report_extra: Default::default(),
+        ortho_tasks: None,
     };
     reconstruct(&req, &|_| {})
 }
@@ -435,6 +436,7 @@ fn the_task_graph_follows_the_levels_and_the_shared_views() {
             mode: OutputMode::Fresh,
             timings_before: vec![],
             report_extra: Default::default(),
+            ortho_tasks: None,
         }
     }
     let dag = geoff3d_slrf::run::stage::dag(&req(&scene, &plan, &p, &s, out.path()));

@@ -14,7 +14,7 @@ def main(argv=None):
     parser = argparse.ArgumentParser(
         prog="geoff3d-ray",
         description="Reconstruct SCENE into RUN on a Ray cluster: one task per chunk, following "
-        "RUN/dag.json, then one per fusion band. RUN must be on a filesystem every node sees at the same path. Other "
+        "RUN/dag.json, then one per fusion band, then one per part of the orthophoto. RUN must be on a filesystem every node sees at the same path. Other "
         "flags are passed to `geoff3d run prepare` (any flag of `geoff3d reconstruct`).",
     )
     parser.add_argument("scene")
@@ -31,6 +31,13 @@ def main(argv=None):
         default=None,
         help="bands of tile rows the fusion is cut into, one task each (default: one per 16 chunks)",
     )
+    parser.add_argument(
+        "--ortho-bands",
+        type=int,
+        default=None,
+        help="parts of rows the orthophoto is cut into, one task each (default: as many as "
+        "fusion bands)",
+    )
     args, flags = parser.parse_known_args(argv)
     try:
         out = run_on_ray(
@@ -42,6 +49,7 @@ def main(argv=None):
             num_gpus=args.num_gpus,
             max_retries=args.max_retries,
             fusion_bands=args.fusion_bands,
+            ortho_bands=args.ortho_bands,
             log=lambda line: print(line, file=sys.stderr, flush=True),
         )
     except subprocess.CalledProcessError as e:

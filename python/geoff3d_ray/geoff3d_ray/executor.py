@@ -3,8 +3,9 @@
 Every chunk is one task that runs `geoff3d run chunk RUN ID` on whichever node Ray picks; a
 task is submitted with the object references of the chunks it depends on, so Ray starts it only
 when they are done. Then the driver aligns the chunks (`geoff3d run align`), every band of tile
-rows of the fusion grid is one task (`geoff3d run fuse RUN BAND`), and the driver finishes
-(exports) with the bands' clouds. The run directory must be on a filesystem every node sees at the same path
+rows of the fusion grid is one task (`geoff3d run fuse RUN BAND`), the driver finishes
+(exports) with the bands' clouds but leaves the orthophoto to tasks, one per part of its rows
+(`geoff3d run ortho RUN PART`), and puts the parts together (`geoff3d run ortho RUN`). The run directory must be on a filesystem every node sees at the same path
 (NFS, a cluster filesystem, or one machine). A task that fails (the command fails, or its node
 dies) is retried by Ray; `geoff3d run chunk` keeps a chunk already written, so a retry after a
 lost result costs nothing and writes nothing twice.
@@ -65,10 +66,12 @@ def run_on_ray(
     num_gpus=0,
     max_retries=3,
     fusion_bands=None,
+    ortho_bands=None,
     log=print,
 ):
-    """Prepare; the chunks as Ray tasks; align; the fusion bands as Ray tasks; finish. Returns
-    the finish command's output."""
+    """Prepare; the chunks as Ray tasks; align; the fusion bands as Ray tasks; finish; the
+    orthophoto's parts as Ray tasks; put them together. Returns the output of the finish and
+    of the assembly."""
     binary = geoff3d_binary()
     run_dir = os.path.abspath(run_dir)
     prepare = [binary, "run", "prepare", scene, "--out", run_dir, *flags]
@@ -101,10 +104,27 @@ def run_on_ray(
     band_refs = [band_task.remote("fuse", run_dir, b) for b in range(len(bands))]
     log(f"[fusion] {len(band_refs)} bands of tile rows on Ray")
     _wait_all("fusion", band_refs, log)
+    # The orthophoto's parts are tasks too (CPU work, like the bands): the finish cuts them
+    # when the run has an orthophoto, and the driver puts them together.
+    parts_wanted = ortho_bands or len(bands)
     finish = subprocess.run(
-        [binary, "run", "finish", run_dir], check=True, capture_output=True, text=True
+        [binary, "run", "finish", run_dir, "--ortho-bands", str(parts_wanted)],
+        check=True,
+        capture_output=True,
+        text=True,
     )
-    return finish.stdout
+    plan_path = os.path.join(run_dir, "maps", "ortho.json")
+    if not os.path.exists(plan_path):
+        return finish.stdout
+    with open(plan_path) as f:
+        parts = json.load(f)["parts"]
+    part_refs = [band_task.remote("ortho", run_dir, p) for p in range(len(parts))]
+    log(f"[orthophoto] {len(part_refs)} parts of rows on Ray")
+    _wait_all("orthophoto", part_refs, log)
+    ortho = subprocess.run(
+        [binary, "run", "ortho", run_dir], check=True, capture_output=True, text=True
+    )
+    return finish.stdout + ortho.stdout
 
 
 def _wait_all(what, pending, log):

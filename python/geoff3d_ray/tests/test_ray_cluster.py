@@ -1,7 +1,8 @@
 """A local Ray cluster (a head and two worker nodes on this machine) reconstructs a simulated
 block with the simulated predictor; the outputs are byte-identical to `geoff3d reconstruct
 --propagation-order level` on the same scene, also when a worker node is killed in the middle
-of the run. The chunks and the fusion bands are Ray tasks. Run from the repository root:
+of the run. The chunks, the fusion bands and the orthophoto's parts are Ray tasks. Run from
+the repository root:
 
     target/ray-venv/bin/pip install -e python/geoff3d_ray
     target/ray-venv/bin/python python/geoff3d_ray/tests/test_ray_cluster.py [VIEWS]
@@ -51,6 +52,18 @@ def fusion_bands_used(run_dir):
     return int(used[0].split()[2])
 
 
+def ortho_parts_from_tasks(run_dir):
+    """How many orthophoto parts Ray tasks coloured, failing unless they coloured them all."""
+    with open(os.path.join(run_dir, "report.json")) as f:
+        notes = json.load(f)["notes"]
+    used = [n for n in notes if n.startswith("orthophoto coloured in ") and "parts" in n]
+    assert used, f"the orthophoto was not coloured in parts: {notes}"
+    words = used[0].replace("(", "").split()
+    parts, by_tasks = int(words[3]), int(words[5])
+    assert parts == by_tasks, used[0]
+    return parts
+
+
 def chunks_done(run_dir):
     d = os.path.join(run_dir, "chunks")
     return sum(f.endswith(".safetensors") for f in os.listdir(d)) if os.path.isdir(d) else 0
@@ -97,9 +110,10 @@ def main():
             t_ray = time.monotonic() - t
             same_outputs(whole, on_ray)
             bands = fusion_bands_used(on_ray)
+            parts = ortho_parts_from_tasks(on_ray)
             print(
-                f"ray, 2 workers, fusion in {bands} band tasks: byte-identical "
-                f"({t_ray:.1f} s; one process {t_whole:.1f} s)"
+                f"ray, 2 workers, fusion in {bands} band tasks, the orthophoto in {parts} part "
+                f"tasks: byte-identical ({t_ray:.1f} s; one process {t_whole:.1f} s)"
             )
 
             killed = os.path.join(tmp, "killed")

@@ -28,8 +28,8 @@ pub enum BenchCommand {
     /// Every file parser under a seeded mutation fuzzer for a fixed budget (zero panics).
     Fuzz(crate::commands::bench_fuzz::FuzzArgs),
     /// Projected wall time of a staged run on 1 / 8 / 64 GPUs: the planner's levels on synthetic
-    /// grids × a measured chunk time, the fusion bands spread over the same nodes, plus the
-    /// rest of the finish on one machine (a scale model, not a run).
+    /// grids × a measured chunk time, the fusion bands and the orthophoto's parts spread over
+    /// the same nodes, plus the rest of the finish on one machine (a scale model, not a run).
     Distributed {
         /// View counts, comma-separated.
         #[arg(long, value_delimiter = ',', default_value = "2000,20000,200000")]
@@ -49,6 +49,10 @@ pub enum BenchCommand {
         /// measured on a staged run): spread over the nodes, one band per GPU's node at a time.
         #[arg(long, default_value_t = 0.0)]
         band_seconds_per_1000_views: f64,
+        /// Seconds per 1,000 views of the orthophoto's part tasks, summed (`run ortho RUN PART`
+        /// of every part; measured on a staged run): as many parts as bands, spread the same way.
+        #[arg(long, default_value_t = 0.0)]
+        ortho_seconds_per_1000_views: f64,
         /// Most views per chunk.
         #[arg(long, default_value_t = 30)]
         max_views: usize,
@@ -87,12 +91,17 @@ pub fn run(cmd: BenchCommand) -> Result<()> {
             chunk_seconds,
             finish_seconds_per_1000_views,
             band_seconds_per_1000_views,
+            ortho_seconds_per_1000_views,
             max_views,
         } => bench_distributed(
             &views,
             &gpus,
             chunk_seconds,
-            (finish_seconds_per_1000_views, band_seconds_per_1000_views),
+            TaskWork {
+                finish: finish_seconds_per_1000_views,
+                bands: band_seconds_per_1000_views,
+                ortho: ortho_seconds_per_1000_views,
+            },
             max_views,
         ),
     }
@@ -133,18 +142,35 @@ fn bench_plan(sizes: &[usize], repeat: usize, max_views: usize) -> Result<()> {
 /// The critical path of a staged run: the levels run one after the other, a level of n chunks
 /// on G GPUs takes ceil(n / G) chunk times; then the B fusion bands of equal share, ceil(B / G)
 /// at a time; then the rest of the finish on one machine.
+/// Seconds per 1,000 views of the work after the chunks: on one machine (`finish`), and
+/// summed over the fusion band tasks and the orthophoto part tasks.
+struct TaskWork {
+    finish: f64,
+    bands: f64,
+    ortho: f64,
+}
+
 fn bench_distributed(
     sizes: &[usize],
     gpus: &[usize],
     chunk_seconds: f64,
-    (finish_per_1000, bands_per_1000): (f64, f64),
+    work: TaskWork,
     max_views: usize,
 ) -> Result<()> {
-    if !(chunk_seconds > 0.0 && finish_per_1000 >= 0.0 && bands_per_1000 >= 0.0)
+    let TaskWork {
+        finish: finish_per_1000,
+        bands: bands_per_1000,
+        ortho: ortho_per_1000,
+    } = work;
+    if !(chunk_seconds > 0.0
+        && finish_per_1000 >= 0.0
+        && bands_per_1000 >= 0.0
+        && ortho_per_1000 >= 0.0)
         || gpus.contains(&0)
     {
         anyhow::bail!(
-            "--chunk-seconds must be positive, the finish and band times not negative, --gpus at least 1"
+            "--chunk-seconds must be positive, the finish, band and orthophoto times not \
+             negative, --gpus at least 1"
         );
     }
     let settings = PlanSettings {
@@ -153,17 +179,20 @@ fn bench_distributed(
     };
     println!(
         "Projected wall time of a staged run (SCALE MODEL): {chunk_seconds} s per chunk, \
-         fusion bands {bands_per_1000} s and the rest of the finish {finish_per_1000} s per \
-         1,000 views; synthetic lawnmower grids, M = {max_views}"
+         fusion bands {bands_per_1000} s, orthophoto parts {ortho_per_1000} s and the rest of \
+         the finish {finish_per_1000} s per 1,000 views; synthetic lawnmower grids, M = {max_views}"
     );
     println!();
-    print!("| views | chunks | levels | widest level | bands | band work (s) | one-machine finish (s) |");
+    print!(
+        "| views | chunks | levels | widest level | bands | band work (s) | orthophoto part work \
+         (s) | one-machine finish (s) |"
+    );
     for g in gpus {
         print!(" {g} GPU{} (s) |", if *g == 1 { "" } else { "s" });
     }
     println!();
     println!(
-        "|---:|---:|---:|---:|---:|---:|---:|{}",
+        "|---:|---:|---:|---:|---:|---:|---:|---:|{}",
         "---:|".repeat(gpus.len())
     );
     for &n in sizes {
@@ -175,9 +204,10 @@ fn bench_distributed(
             .collect();
         let finish = finish_per_1000 * n as f64 / 1000.0;
         let band_work = bands_per_1000 * n as f64 / 1000.0;
+        let ortho_work = ortho_per_1000 * n as f64 / 1000.0;
         let bands = geoff3d_slrf::run::fusion::default_bands(plan.chunks.len());
         print!(
-            "| {n} | {} | {} | {} | {bands} | {band_work:.0} | {finish:.0} |",
+            "| {n} | {} | {} | {} | {bands} | {band_work:.0} | {ortho_work:.0} | {finish:.0} |",
             plan.chunks.len(),
             widths.len(),
             widths.iter().max().unwrap_or(&0)
@@ -187,8 +217,10 @@ fn bench_distributed(
                 .iter()
                 .map(|&w| w.div_ceil(g) as f64 * chunk_seconds)
                 .sum();
-            let fusion = band_work * bands.div_ceil(g) as f64 / bands as f64;
-            print!(" {:.0} |", inference + fusion + finish);
+            // The bands, then the orthophoto's parts (as many), ceil(B / G) rounds each.
+            let rounds = bands.div_ceil(g) as f64 / bands as f64;
+            let tasks = (band_work + ortho_work) * rounds;
+            print!(" {:.0} |", inference + tasks + finish);
         }
         println!();
     }

@@ -5,10 +5,10 @@
 use anyhow::{bail, Context, Result};
 use clap::{Args, Subcommand};
 use geoff3d_slrf::maps::copc::{write_point_copc, CopcReport};
-use geoff3d_slrf::maps::grid::MapGrid;
+use geoff3d_slrf::maps::from_run::{named_cameras, read_dsm, read_georeferenced_cameras};
 use geoff3d_slrf::maps::heights::HeightsReport;
 use geoff3d_slrf::maps::{
-    write_dsm, write_orthophoto_from_scene, DsmMap, DsmReport, Heights, MapInputs, MapSettings,
+    write_dsm, write_orthophoto_from_scene, DsmReport, Heights, MapInputs, MapSettings,
     OrthoReport, DEFAULT_MAX_HOLE_CELLS, DEFAULT_ORTHO_IMAGE_MEMORY,
 };
 use std::path::{Path, PathBuf};
@@ -199,28 +199,9 @@ fn run_heights(report: &serde_json::Value) -> Heights {
     )
 }
 
-/// The run's cameras.json and its geodetic origin; `what` needs one (named in the error).
-fn georeferenced_cameras(
-    dir: &Path,
-    what: &str,
-) -> Result<(
-    geoff3d_io::cameras_json::CamerasJson,
-    geoff3d_core::Geodetic,
-)> {
-    let path = dir.join("cameras.json");
-    let cams = geoff3d_io::cameras_json::read_cameras_json(&path)?;
-    let Some(origin) = cams.frame.origin() else {
-        bail!(
-            "{}: the run's frame is local (no geodetic origin): {what} needs a georeferenced scene",
-            path.display()
-        );
-    };
-    Ok((cams, origin))
-}
-
 /// Make RUN_DIR/points.copc.laz from the run's fused cloud and record it in report.json.
 pub fn export_copc(dir: &Path) -> Result<CopcReport> {
-    let (_, origin) = georeferenced_cameras(dir, "COPC")?;
+    let (_, origin) = read_georeferenced_cameras(dir, "COPC")?;
     let (mut report, report_path) = read_report(dir)?;
     let cloud = geoff3d_io::ply::read_ply(&dir.join("points.ply"))?;
     let copc = write_point_copc(dir, &cloud, None, origin, &run_heights(&report))?;
@@ -253,45 +234,8 @@ pub fn describe_ortho(dir: &Path, r: &OrthoReport) -> String {
 pub fn export_ortho(args: &OrthoArgs) -> Result<OrthoReport> {
     let dir = &args.run_dir;
     let (mut report, report_path) = read_report(dir)?;
-    let (cams, origin) = georeferenced_cameras(dir, "an orthophoto")?;
-    let dsm_path = dir.join("dsm.tif");
-    if !dsm_path.exists() {
-        bail!(
-            "{}: no DSM; make it first with `geoff3d export dsm {}`",
-            dsm_path.display(),
-            dir.display()
-        );
-    }
-    let dsm_report: DsmReport = serde_json::from_value(report["outputs"]["dsm"].clone())
-        .with_context(|| {
-            format!(
-                "{}: no outputs.dsm record for dsm.tif",
-                report_path.display()
-            )
-        })?;
-    let (grid, raster) = geoff3d_io::cog::read_geotiff(&dsm_path)?;
-    let geoff3d_io::cog::Pixels::Float32 { values, .. } = raster.pixels else {
-        bail!("{}: not a Float32 DSM", dsm_path.display());
-    };
-    let zone = geoff3d_core::utm::UtmZone::from_epsg(grid.epsg).with_context(|| {
-        format!(
-            "{}: EPSG:{} is not a UTM zone",
-            dsm_path.display(),
-            grid.epsg
-        )
-    })?;
-    let dsm = DsmMap {
-        grid: MapGrid {
-            west: grid.west,
-            north: grid.north,
-            cell: grid.cell,
-            width: raster.width,
-            height: raster.height,
-        },
-        zone,
-        values,
-        report: dsm_report,
-    };
+    let (cams, origin) = read_georeferenced_cameras(dir, "an orthophoto")?;
+    let dsm = read_dsm(dir, &report)?;
     let scene_path = match &args.scene {
         Some(p) => p.clone(),
         None => PathBuf::from(report["extra"]["scene"]["path"].as_str().with_context(|| {
@@ -303,11 +247,7 @@ pub fn export_ortho(args: &OrthoArgs) -> Result<OrthoReport> {
     };
     let scene = geoff3d_io::load_scene(&scene_path)
         .with_context(|| format!("loading the scene {}", scene_path.display()))?;
-    let named: Vec<_> = cams
-        .cameras
-        .iter()
-        .map(|c| (c.name.as_str(), c.pose(), c.pinhole()))
-        .collect();
+    let named = named_cameras(&cams);
     let settings = MapSettings {
         ortho_resolution: args.ortho_resolution,
         ortho_image_memory: args.ortho_memory.bytes(),
@@ -374,7 +314,7 @@ pub fn describe(dir: &Path, r: &DsmReport) -> String {
 
 /// Make RUN_DIR/dsm.tif from the run's outputs and record it in report.json.
 pub fn export_dsm(dir: &Path, settings: &MapSettings) -> Result<DsmReport> {
-    let (cams, origin) = georeferenced_cameras(dir, "a map")?;
+    let (cams, origin) = read_georeferenced_cameras(dir, "a map")?;
     let (mut report, report_path) = read_report(dir)?;
     let voxel = report["voxel_m"].as_f64().with_context(|| {
         format!(

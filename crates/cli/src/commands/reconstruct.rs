@@ -301,6 +301,7 @@ impl PreparedRun {
             mode,
             timings_before: self.timings_before.clone(),
             report_extra: self.extra.clone(),
+            ortho_tasks: None,
         }
     }
 }

@@ -1,8 +1,10 @@
-//! `geoff3d run prepare|chunk|finish`: a reconstruction in stages over one run directory, for
-//! executors that spread the chunks over processes or machines (the Ray executor in
-//! `python/geoff3d_ray`). `prepare` loads and plans the scene and writes the task graph
-//! (`dag.json`), `chunk RUN ID…` predicts chunks whose dependencies are done, `finish RUN` does
-//! the alignment, fusion and exports. The outputs are byte-identical to `geoff3d reconstruct
+//! `geoff3d run prepare|chunk|align|fuse|finish|ortho`: a reconstruction in stages over one
+//! run directory, for executors that spread the chunks over processes or machines (the Ray
+//! executor in `python/geoff3d_ray`). `prepare` loads and plans the scene and writes the task
+//! graph (`dag.json`), `chunk RUN ID…` predicts chunks whose dependencies are done, `align`
+//! aligns them and cuts the fusion into bands, `fuse RUN BAND…` fuses bands, `finish RUN` does
+//! the exports (`--ortho-bands B`: all but the orthophoto, whose parts `ortho RUN PART…`
+//! colours and `ortho RUN` puts together). The outputs are byte-identical to `geoff3d reconstruct
 //! --propagation-order level` with the same flags. Every step is atomic and can be retried.
 
 use crate::commands::reconstruct::{
@@ -14,6 +16,7 @@ use clap::{Args, Parser, Subcommand};
 use geoff3d_slrf::run::levels::PropagationOrder;
 use geoff3d_slrf::run::stage::{self, ChunkTask};
 use geoff3d_slrf::run::stage_fuse::{self, BandTask};
+use geoff3d_slrf::run::stage_ortho::{self, PartTask};
 use geoff3d_slrf::run::OutputMode;
 use std::path::{Path, PathBuf};
 
@@ -34,6 +37,10 @@ pub enum RunCommand {
     /// Alignment, fusion and exports of a prepared run whose chunks are all done (the bands
     /// `run fuse` made are used when all are there).
     Finish(FinishArgs),
+    /// Colour parts of a finished run's orthophoto (`run finish --ortho-bands`; ids 0 …
+    /// parts − 1, see RUN/maps/ortho.json); with no part, put them together into
+    /// orthophoto.tif, colouring any part not done, and record it in report.json.
+    Ortho(OrthoArgs),
 }
 
 #[derive(Args, Debug)]
@@ -68,6 +75,18 @@ pub struct FuseArgs {
 pub struct FinishArgs {
     /// Run directory made by `geoff3d run prepare`.
     pub run_dir: PathBuf,
+    /// Leave the orthophoto to `geoff3d run ortho` tasks: its rows cut into at most this many
+    /// parts of about equal work (RUN/maps/ortho.json) [default: made here].
+    #[arg(long, value_parser = clap::value_parser!(u32).range(1..))]
+    pub ortho_bands: Option<u32>,
+}
+
+#[derive(Args, Debug)]
+pub struct OrthoArgs {
+    /// Run directory finished by `geoff3d run finish --ortho-bands`.
+    pub run_dir: PathBuf,
+    /// Part ids (see RUN/maps/ortho.json); none: assemble orthophoto.tif.
+    pub parts: Vec<usize>,
 }
 
 /// The `reconstruct` flags `prepare` was given, parsed again by `chunk` and `finish`.
@@ -88,7 +107,8 @@ pub fn run(cmd: RunCommand) -> Result<()> {
         RunCommand::Chunk(a) => chunk(&a.run_dir, &a.ids),
         RunCommand::Align(a) => align(&a.run_dir, a.bands),
         RunCommand::Fuse(a) => fuse(&a.run_dir, &a.bands),
-        RunCommand::Finish(a) => finish(&a.run_dir),
+        RunCommand::Finish(a) => finish(&a.run_dir, a.ortho_bands.map(|b| b as usize)),
+        RunCommand::Ortho(a) => ortho(&a.run_dir, &a.parts),
     }
 }
 
@@ -195,6 +215,7 @@ impl Staged {
             mode: OutputMode::Resume,
             timings_before: vec![],
             report_extra: self.extra.clone(),
+            ortho_tasks: None,
         }
     }
 }
@@ -261,11 +282,43 @@ fn fuse(run_dir: &Path, bands: &[usize]) -> Result<()> {
     Ok(())
 }
 
-fn finish(run_dir: &Path) -> Result<()> {
+fn finish(run_dir: &Path, ortho_bands: Option<usize>) -> Result<()> {
     let staged = load(run_dir)?;
-    let req = staged.request(run_dir);
+    let mut req = staged.request(run_dir);
+    req.ortho_tasks = ortho_bands;
     all_chunks_done(&req, run_dir)?;
     let report = reconstruct_with_progress(&req)?;
     print!("{}", summary(&report, run_dir));
+    Ok(())
+}
+
+fn ortho(run_dir: &Path, parts: &[usize]) -> Result<()> {
+    let staged = load(run_dir)?;
+    let req = staged.request(run_dir);
+    for &p in parts {
+        match stage_ortho::colour_part(&req, p)? {
+            PartTask::Coloured { rows, views } => println!(
+                "orthophoto part {p}: rows {}..{} coloured from {views} views",
+                rows.start, rows.end
+            ),
+            PartTask::Kept => println!("orthophoto part {p}: already coloured, kept"),
+        }
+    }
+    if !parts.is_empty() {
+        return Ok(());
+    }
+    let done = stage_ortho::assemble(&req)?;
+    for n in &done.notes {
+        eprintln!("note: {n}");
+    }
+    let Some(ortho) = done.ortho else {
+        bail!("no orthophoto written (report.json says why)");
+    };
+    println!(
+        "{} ({} of {} parts from tasks)",
+        crate::commands::export::describe_ortho(run_dir, &ortho),
+        done.from_tasks,
+        done.parts
+    );
     Ok(())
 }

@@ -10,6 +10,7 @@
 
 pub mod copc;
 pub mod dsm;
+pub mod from_run;
 pub mod grid;
 pub mod gsd;
 pub mod heights;
@@ -260,17 +261,9 @@ fn ortho_resolution(dsm: &DsmMap, settings: &MapSettings) -> Result<f64, SlrfErr
     }
 }
 
-/// Write `orthophoto.tif` into `out_dir`: the true orthophoto on `dsm` from the images of
-/// `cameras`, `load`ed band by band within `settings.ortho_image_memory`. Also returns the views
-/// whose images could not be read (by index, with the reason).
-pub fn write_orthophoto(
-    out_dir: &Path,
-    dsm: &DsmMap,
-    origin: Geodetic,
-    cameras: &[ortho::OrthoCamera],
-    load: &ortho::ImageLoader,
-    settings: &MapSettings,
-) -> Result<(OrthoReport, Vec<(usize, String)>), SlrfError> {
+/// The orthophoto's grid on `dsm`: the DSM's west/north edges and extent, in cells of the
+/// orthophoto's resolution.
+pub fn ortho_grid(dsm: &DsmMap, settings: &MapSettings) -> Result<MapGrid, SlrfError> {
     let cell = ortho_resolution(dsm, settings)?;
     let extent = |cells: usize| ((cells as f64 * dsm.grid.cell / cell).ceil() as usize).max(1);
     let grid = MapGrid {
@@ -288,21 +281,79 @@ pub fn write_orthophoto(
             grid::MAX_CELLS
         )));
     }
-    let frame = local_frame::LocalFrame::new(&grid, dsm.zone, origin);
-    let surface = ortho::DsmSurface {
+    Ok(grid)
+}
+
+fn surface(dsm: &DsmMap) -> ortho::DsmSurface<'_> {
+    ortho::DsmSurface {
         grid: &dsm.grid,
         values: &dsm.values,
         nodata: dsm::NODATA,
-    };
-    let image = ortho::true_orthophoto(
+    }
+}
+
+/// The orthophoto's cell rows cut into at most `tasks` parts of about equal work
+/// ([`ortho::task_rows`]), for [`colour_ortho_rows`] tasks.
+pub fn ortho_task_rows(
+    dsm: &DsmMap,
+    settings: &MapSettings,
+    tasks: usize,
+) -> Result<Vec<std::ops::Range<usize>>, SlrfError> {
+    let grid = ortho_grid(dsm, settings)?;
+    Ok(ortho::task_rows(&grid, &surface(dsm), tasks))
+}
+
+/// The orthophoto's cell `rows` on `dsm` from the images of `cameras`, `load`ed band by band
+/// within `settings.ortho_image_memory`: one part of [`write_orthophoto_parts`]'s image.
+pub fn colour_ortho_rows(
+    dsm: &DsmMap,
+    origin: Geodetic,
+    cameras: &[ortho::OrthoCamera],
+    load: &ortho::ImageLoader,
+    settings: &MapSettings,
+    rows: std::ops::Range<usize>,
+) -> Result<ortho::OrthoPart, SlrfError> {
+    let grid = ortho_grid(dsm, settings)?;
+    let frame = local_frame::LocalFrame::new(&grid, dsm.zone, origin);
+    ortho::colour_rows(
         &grid,
         &frame,
-        &surface,
+        &surface(dsm),
         cameras,
+        rows,
         settings.ortho_image_memory,
         load,
     )
-    .map_err(|e| SlrfError::Setting(format!("{e}; raise --ortho-image-memory")))?;
+    .map_err(|e| SlrfError::Setting(format!("{e}; raise --ortho-image-memory")))
+}
+
+/// Write `orthophoto.tif` into `out_dir`: the true orthophoto on `dsm` from the images of
+/// `cameras`, `load`ed band by band within `settings.ortho_image_memory`. Also returns the views
+/// whose images could not be read (by index, with the reason).
+pub fn write_orthophoto(
+    out_dir: &Path,
+    dsm: &DsmMap,
+    origin: Geodetic,
+    cameras: &[ortho::OrthoCamera],
+    load: &ortho::ImageLoader,
+    settings: &MapSettings,
+) -> Result<(OrthoReport, Vec<(usize, String)>), SlrfError> {
+    let grid = ortho_grid(dsm, settings)?;
+    let all = colour_ortho_rows(dsm, origin, cameras, load, settings, 0..grid.height)?;
+    write_orthophoto_parts(out_dir, dsm, settings, vec![all])
+}
+
+/// Write `orthophoto.tif` into `out_dir` from parts that cover its rows in order (coloured by
+/// [`colour_ortho_rows`], in this process or in tasks). Also returns the views whose images
+/// could not be read (by index, with the reason).
+pub fn write_orthophoto_parts(
+    out_dir: &Path,
+    dsm: &DsmMap,
+    settings: &MapSettings,
+    parts: Vec<ortho::OrthoPart>,
+) -> Result<(OrthoReport, Vec<(usize, String)>), SlrfError> {
+    let grid = ortho_grid(dsm, settings)?;
+    let image = ortho::assemble(parts, grid.height).map_err(SlrfError::Run)?;
     if let (0, Some((_, first))) = (image.views_used, image.unread.first()) {
         return Err(SlrfError::Run(format!(
             "none of the {} images it needs could be read (the first: {first})",
@@ -322,7 +373,7 @@ pub fn write_orthophoto(
     let report = OrthoReport {
         file: file.into(),
         epsg: dsm.zone.epsg(),
-        resolution_m: cell,
+        resolution_m: grid.cell,
         width: grid.width,
         height: grid.height,
         views: image.views_used,
@@ -337,6 +388,33 @@ pub fn write_orthophoto(
 /// The default of [`MapSettings::ortho_image_memory`]: 8 GiB.
 pub const DEFAULT_ORTHO_IMAGE_MEMORY: u64 = 8 << 30;
 
+/// The orthophoto's cameras, by index as in `cameras` (view name, pose, intrinsics).
+pub fn ortho_cameras(cameras: &[(&str, Se3, Pinhole)]) -> Vec<ortho::OrthoCamera> {
+    cameras
+        .iter()
+        .map(|&(_, c2w, k)| ortho::OrthoCamera { c2w, k })
+        .collect()
+}
+
+/// The loader of the images of `cameras` (by index) from `scene`, at the cameras' (working)
+/// resolution.
+pub fn scene_images<'a>(
+    scene: &'a geoff3d_io::Scene,
+    cameras: &'a [(&'a str, Se3, Pinhole)],
+) -> impl Fn(usize) -> Result<geoff3d_core::predictor::RgbImage, String> + Sync + 'a {
+    move |i: usize| {
+        let (name, _, k) = cameras[i];
+        let view = scene
+            .view_by_name(name)
+            .ok_or_else(|| format!("{name}: not in the scene"))?;
+        let path = view
+            .image_path
+            .as_ref()
+            .ok_or_else(|| format!("{name}: no image file"))?;
+        geoff3d_io::rgb::read_rgb_at(path, k.width, k.height).map_err(|e| e.to_string())
+    }
+}
+
 /// The orthophoto of a run whose views are images of `scene`, with the cameras by view name:
 /// loads the images at the cameras' (working) resolution as the bands need them, skips those
 /// that cannot be read and says so in `notes`; an orthophoto that cannot be made is a note too.
@@ -349,22 +427,23 @@ pub fn write_orthophoto_from_scene(
     settings: &MapSettings,
     notes: &mut Vec<String>,
 ) -> Option<OrthoReport> {
-    let geometry: Vec<ortho::OrthoCamera> = cameras
-        .iter()
-        .map(|&(_, c2w, k)| ortho::OrthoCamera { c2w, k })
-        .collect();
-    let load = |i: usize| {
-        let (name, _, k) = cameras[i];
-        let view = scene
-            .view_by_name(name)
-            .ok_or_else(|| format!("{name}: not in the scene"))?;
-        let path = view
-            .image_path
-            .as_ref()
-            .ok_or_else(|| format!("{name}: no image file"))?;
-        geoff3d_io::rgb::read_rgb_at(path, k.width, k.height).map_err(|e| e.to_string())
-    };
-    match write_orthophoto(out_dir, dsm, origin, &geometry, &load, settings) {
+    let geometry = ortho_cameras(cameras);
+    let load = scene_images(scene, cameras);
+    let made = write_orthophoto(out_dir, dsm, origin, &geometry, &load, settings);
+    ortho_outcome(made, &geometry, settings, 1, notes)
+}
+
+/// The report of a written orthophoto, with notes on the views left out and on its bands of
+/// rows (more than one per part of `parts`: the images did not fit at once); an orthophoto not
+/// written is a note.
+pub fn ortho_outcome(
+    made: Result<(OrthoReport, Vec<(usize, String)>), SlrfError>,
+    cameras: &[ortho::OrthoCamera],
+    settings: &MapSettings,
+    parts: usize,
+    notes: &mut Vec<String>,
+) -> Option<OrthoReport> {
+    match made {
         Ok((report, unread)) => {
             if !unread.is_empty() {
                 let reasons: Vec<&str> = unread.iter().map(|(_, e)| e.as_str()).collect();
@@ -374,13 +453,13 @@ pub fn write_orthophoto_from_scene(
                     reasons.join("; ")
                 ));
             }
-            if report.bands > 1 {
-                let all: u64 = geometry.iter().map(ortho::OrthoCamera::image_bytes).sum();
+            if report.bands > parts {
+                let all: u64 = cameras.iter().map(ortho::OrthoCamera::image_bytes).sum();
                 notes.push(format!(
                     "orthophoto coloured in {} bands of rows: the images of all {} views need {}, \
                      more than --ortho-image-memory ({}) allows at once",
                     report.bands,
-                    geometry.len(),
+                    cameras.len(),
                     ortho::size_text(all),
                     ortho::size_text(settings.ortho_image_memory)
                 ));

@@ -64,6 +64,14 @@ pub struct OrthoCounts {
     pub cells_all_hidden: usize,
 }
 
+impl OrthoCounts {
+    fn add(&mut self, other: &OrthoCounts) {
+        self.cells_coloured += other.cells_coloured;
+        self.cells_blended += other.cells_blended;
+        self.cells_all_hidden += other.cells_all_hidden;
+    }
+}
+
 impl DsmSurface<'_> {
     /// Lowest and highest valid height.
     fn height_range(&self) -> (f64, f64) {
@@ -116,6 +124,24 @@ pub struct Orthophoto {
     pub unread: Vec<(usize, String)>,
 }
 
+/// Some consecutive rows of the orthophoto, coloured: what one task makes
+/// ([`colour_rows`]); [`assemble`] puts the parts of every row together.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct OrthoPart {
+    /// The cell rows, top first.
+    pub rows: std::ops::Range<usize>,
+    /// Row by row; not serialised (a task stores them as raw RGBA beside its record).
+    #[serde(skip)]
+    pub pixels: Vec<[u8; 4]>,
+    pub counts: OrthoCounts,
+    /// Bands of rows whose images were loaded one after the other.
+    pub bands: usize,
+    /// Views whose image was read, ascending.
+    pub used: Vec<usize>,
+    /// Views whose image could not be read, with the reason, ascending.
+    pub unread: Vec<(usize, String)>,
+}
+
 /// A camera's image for a band, or why it cannot be read.
 pub type ImageLoader<'a> = dyn Fn(usize) -> Result<RgbImage, String> + Sync + 'a;
 
@@ -131,6 +157,42 @@ pub fn true_orthophoto(
     image_budget: u64,
     load: &ImageLoader,
 ) -> Result<Orthophoto, String> {
+    let part = colour_rows(
+        grid,
+        frame,
+        dsm,
+        cameras,
+        0..grid.height,
+        image_budget,
+        load,
+    )?;
+    assemble(vec![part], grid.height)
+}
+
+/// Whether `rows` can be one task's rows: inside the grid, and starting at a bucket edge (the
+/// rows of one bucket share their candidate views).
+pub fn task_rows_valid(rows: &std::ops::Range<usize>, height: usize) -> bool {
+    rows.start.is_multiple_of(BUCKET) && rows.start < rows.end && rows.end <= height
+}
+
+/// Colour the cell `rows` of `grid` (see [`true_orthophoto`]): the pixels one pass over every
+/// row gives for those rows, since a cell's colour depends only on the views that can see it
+/// and on the whole DSM. `rows` must start at a multiple of 32 ([`task_rows`] cuts them).
+pub fn colour_rows(
+    grid: &MapGrid,
+    frame: &LocalFrame,
+    dsm: &DsmSurface,
+    cameras: &[OrthoCamera],
+    rows: std::ops::Range<usize>,
+    image_budget: u64,
+    load: &ImageLoader,
+) -> Result<OrthoPart, String> {
+    if !task_rows_valid(&rows, grid.height) {
+        return Err(format!(
+            "rows {}..{} are not a band of the {}-row orthophoto starting at a multiple of {BUCKET}",
+            rows.start, rows.end, grid.height
+        ));
+    }
     let prepared: Vec<Prepared> = cameras
         .iter()
         .map(|c| Prepared {
@@ -141,7 +203,8 @@ pub fn true_orthophoto(
         .collect();
     let dsm_per_cell = grid.cell / dsm.grid.cell;
     let (lowest, top) = dsm.height_range();
-    let buckets = footprint_buckets(grid, frame, (lowest, top), &prepared);
+    let bucket_rows = (rows.start / BUCKET)..rows.end.div_ceil(BUCKET);
+    let buckets = footprint_buckets(grid, frame, (lowest, top), &prepared, &bucket_rows);
     let ctx = Context {
         frame,
         dsm,
@@ -161,11 +224,12 @@ pub fn true_orthophoto(
         })
         .collect();
     let bands = image_bands(&row_views, |i| cameras[i].image_bytes(), image_budget)?;
-    let mut out = Orthophoto {
-        pixels: Vec::with_capacity(grid.width * grid.height),
+    let mut out = OrthoPart {
+        rows: rows.clone(),
+        pixels: Vec::with_capacity(grid.width * rows.len()),
         counts: OrthoCounts::default(),
         bands: bands.len(),
-        views_used: 0,
+        used: Vec::new(),
         unread: Vec::new(),
     };
     let mut used = vec![false; cameras.len()];
@@ -185,24 +249,105 @@ pub fn true_orthophoto(
                 }
             }
         }
-        let rows = (band.rows.start * BUCKET)..(band.rows.end * BUCKET).min(grid.height);
-        let coloured: Vec<(Vec<[u8; 4]>, OrthoCounts)> = rows
+        // Band rows are bucket rows of this part; its cell rows, clipped to the part.
+        let first = bucket_rows.start;
+        let band_rows = ((first + band.rows.start) * BUCKET).max(rows.start)
+            ..((first + band.rows.end) * BUCKET).min(rows.end);
+        let coloured: Vec<(Vec<[u8; 4]>, OrthoCounts)> = band_rows
             .into_par_iter()
             .map(|y| {
-                let row_buckets = &buckets[(y / BUCKET) * across..][..across];
+                let row_buckets = &buckets[(y / BUCKET - first) * across..][..across];
                 colour_row(&ctx, &images, row_buckets, grid.width, y)
             })
             .collect();
         for (row, c) in coloured {
             out.pixels.extend(row);
-            out.counts.cells_coloured += c.cells_coloured;
-            out.counts.cells_blended += c.cells_blended;
-            out.counts.cells_all_hidden += c.cells_all_hidden;
+            out.counts.add(&c);
         }
     }
-    out.views_used = used.iter().filter(|&&u| u).count();
+    out.used = (0..cameras.len()).filter(|&i| used[i]).collect();
     out.unread = unread.into_iter().collect();
     Ok(out)
+}
+
+/// The orthophoto of `height` rows from parts that cover its rows in order.
+pub fn assemble(parts: Vec<OrthoPart>, height: usize) -> Result<Orthophoto, String> {
+    let mut next = 0;
+    let mut out = Orthophoto {
+        pixels: Vec::new(),
+        counts: OrthoCounts::default(),
+        bands: 0,
+        views_used: 0,
+        unread: Vec::new(),
+    };
+    let mut used = std::collections::BTreeSet::new();
+    let mut unread = std::collections::BTreeMap::new();
+    for part in parts {
+        if part.rows.start != next {
+            return Err(format!(
+                "orthophoto rows {}..{} follow row {next}: the parts do not cover it in order",
+                part.rows.start, part.rows.end
+            ));
+        }
+        next = part.rows.end;
+        out.pixels.extend(part.pixels);
+        out.counts.add(&part.counts);
+        out.bands += part.bands;
+        used.extend(part.used);
+        for (i, e) in part.unread {
+            unread.entry(i).or_insert(e);
+        }
+    }
+    if next != height {
+        return Err(format!(
+            "the orthophoto's parts end at row {next}, it has {height}"
+        ));
+    }
+    out.views_used = used.len();
+    out.unread = unread.into_iter().collect();
+    Ok(out)
+}
+
+/// The cell rows of `grid` cut into at most `tasks` parts of about equal work, each starting
+/// at a multiple of 32 rows. A row's work is taken as its cells with a DSM height (the cells
+/// that are coloured); the number of views that see them is left out, as a survey's overlap is
+/// about even.
+pub fn task_rows(grid: &MapGrid, dsm: &DsmSurface, tasks: usize) -> Vec<std::ops::Range<usize>> {
+    let dsm_per_cell = grid.cell / dsm.grid.cell;
+    let bucket_rows = grid.height.div_ceil(BUCKET);
+    let weights: Vec<u64> = (0..bucket_rows)
+        .into_par_iter()
+        .map(|b| {
+            let rows = (b * BUCKET)..((b + 1) * BUCKET).min(grid.height);
+            let mut cells = 0u64;
+            for y in rows {
+                for x in 0..grid.width {
+                    let h = dsm.height_at_cell(
+                        ((x as f64 + 0.5) * dsm_per_cell) as i64,
+                        ((y as f64 + 0.5) * dsm_per_cell) as i64,
+                    );
+                    cells += u64::from(h.is_some());
+                }
+            }
+            // Every row costs a little (the row's pass), so empty rows still spread out.
+            cells + 1
+        })
+        .collect();
+    let total: u64 = weights.iter().sum();
+    let tasks = tasks.clamp(1, bucket_rows.max(1));
+    let mut cuts = vec![0usize];
+    let mut acc = 0u64;
+    for (b, w) in weights.iter().enumerate() {
+        acc += w;
+        let want = cuts.len() as u64;
+        if cuts.len() < tasks && b + 1 < bucket_rows && acc * tasks as u64 >= want * total {
+            cuts.push(b + 1);
+        }
+    }
+    cuts.push(bucket_rows);
+    cuts.windows(2)
+        .map(|w| (w[0] * BUCKET)..(w[1] * BUCKET).min(grid.height))
+        .collect()
 }
 
 /// A band: consecutive bucket rows and the views that may see them, ascending.
@@ -310,16 +455,18 @@ struct Cell {
     h: f64,
 }
 
-/// Per bucket of ortho cells, the views whose image can contain one of its DSM points
-/// (corners of the bucket at the lowest and highest DSM heights, projected).
+/// Per bucket of ortho cells in `bucket_rows` (row by row), the views whose image can contain
+/// one of its DSM points (corners of the bucket at the lowest and highest DSM heights,
+/// projected).
 fn footprint_buckets(
     grid: &MapGrid,
     frame: &LocalFrame,
     (lo, hi): (f64, f64),
     views: &[Prepared],
+    bucket_rows: &std::ops::Range<usize>,
 ) -> Vec<Vec<usize>> {
-    let (across, down) = (grid.width.div_ceil(BUCKET), grid.height.div_ceil(BUCKET));
-    (0..across * down)
+    let across = grid.width.div_ceil(BUCKET);
+    (across * bucket_rows.start..across * bucket_rows.end)
         .into_par_iter()
         .map(|b| {
             let (bx, by) = ((b % across * BUCKET) as f64, (b / across * BUCKET) as f64);
@@ -664,6 +811,43 @@ mod tests {
         assert_eq!(banded.counts, whole.counts);
         assert_eq!(banded.views_used, whole.views_used);
         assert_eq!(banded.unread, whole.unread);
+        // In parts of rows (as tasks colour them), put together: the same again.
+        let parts = task_rows(&s.grid, &dsm, 4);
+        assert!((3..=4).contains(&parts.len()), "{parts:?}");
+        assert_eq!(
+            task_rows(&s.grid, &dsm, 1000).len(),
+            s.grid.height.div_ceil(32)
+        );
+        assert!(parts.iter().all(|r| task_rows_valid(r, s.grid.height)));
+        assert_eq!(parts.last().unwrap().end, s.grid.height);
+        let coloured: Vec<OrthoPart> = parts
+            .iter()
+            .rev()
+            .map(|r| {
+                colour_rows(
+                    &s.grid,
+                    &s.frame,
+                    &dsm,
+                    &s.cameras,
+                    r.clone(),
+                    u64::MAX,
+                    &load,
+                )
+                .unwrap()
+            })
+            .collect();
+        assert!(coloured[0].used.len() < 11, "a part needs only some views");
+        let mut in_order = coloured.clone();
+        in_order.reverse();
+        let put = assemble(in_order, s.grid.height).unwrap();
+        assert!(put.pixels == whole.pixels, "the parts' pixels differ");
+        assert_eq!(put.counts, whole.counts);
+        assert_eq!(put.views_used, whole.views_used);
+        assert_eq!(put.unread, whole.unread);
+        let err = assemble(coloured, s.grid.height).err().unwrap();
+        assert!(err.contains("do not cover it in order"), "{err}");
+        let err = colour_rows(&s.grid, &s.frame, &dsm, &s.cameras, 5..40, u64::MAX, &load);
+        assert!(err.err().unwrap().contains("multiple of 32"));
         // Less than one bucket row's views: refused, saying why.
         let err = run(2 * s.cameras[0].image_bytes()).err().unwrap();
         assert!(

@@ -16,6 +16,7 @@ pub mod pipeline;
 pub mod report;
 pub mod stage;
 pub mod stage_fuse;
+pub mod stage_ortho;
 pub mod store;
 
 use crate::align::correspondences::CorrespondenceSettings;
@@ -180,7 +181,7 @@ pub fn fingerprint(plan: &Plan, predictor: &str, s: &RunSettings) -> String {
 }
 
 /// Files of a run in an output directory (removed by `--force`).
-const RUN_FILES: [&str; 8] = [
+const RUN_FILES: [&str; 9] = [
     "points.ply",
     "points.laz",
     "cameras.json",
@@ -189,6 +190,7 @@ const RUN_FILES: [&str; 8] = [
     "sparse",
     "chunks",
     stage_fuse::FUSED_DIR,
+    stage_ortho::MAPS_DIR,
 ];
 
 /// Whether `out` holds (part of) a run: an output file, or a chunk artifact. A `chunks/` with
@@ -298,6 +300,9 @@ pub struct RunRequest<'a> {
     pub timings_before: Vec<(String, f64)>,
     /// Extra sections for the report (perturbation, CLI settings).
     pub report_extra: serde_json::Map<String, serde_json::Value>,
+    /// `Some(B)`: the orthophoto is left to at most B part tasks (`geoff3d run ortho`, a
+    /// staged run's finish); the run writes their plan instead of `orthophoto.tif`.
+    pub ortho_tasks: Option<usize>,
 }
 
 /// Transforms of every chunk after alignment.

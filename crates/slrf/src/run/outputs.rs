@@ -297,6 +297,8 @@ pub fn write_maps(
     heights: &Heights,
     notes: &mut Vec<String>,
 ) -> MapsWritten {
+    // A plan of an earlier finish is for outputs this one replaces.
+    super::stage_ortho::clear_plan(req.out);
     let Some(settings) = req.settings.maps else {
         return MapsWritten::default();
     };
@@ -323,6 +325,18 @@ pub fn write_maps(
     };
     let dsm_s = t0.elapsed().as_secs_f64();
     let t0 = std::time::Instant::now();
+    if let Some(tasks) = req.ortho_tasks {
+        match super::stage_ortho::plan(req, &dsm, &settings, tasks) {
+            Ok(next) => notes.push(next),
+            Err(e) => notes.push(format!("orthophoto.tif not written: {e}")),
+        }
+        return MapsWritten {
+            dsm: Some(dsm.report),
+            ortho: None,
+            dsm_s,
+            ortho_s: t0.elapsed().as_secs_f64(),
+        };
+    }
     let named: Vec<(&str, Se3, Pinhole)> = cams
         .iter()
         .map(|(n, p, k, _)| (n.as_str(), *p, *k))
