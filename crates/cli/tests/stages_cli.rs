@@ -180,6 +180,10 @@ fn staged_run_is_byte_identical_to_one_process() {
         "{out}"
     );
     same_outputs(&whole, &staged);
+    // Put together again: all parts from tasks now, the same file, the notes not repeated.
+    let out = ok(&run_stage("ortho", &staged, NO_ARGS));
+    assert!(out.contains(&format!("{parts} of {parts} parts")), "{out}");
+    same_outputs(&whole, &staged);
     let report: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(staged.join("report.json")).unwrap())
             .unwrap();

@@ -10,6 +10,7 @@
 
 pub mod copc;
 pub mod dsm;
+pub mod footprint_index;
 pub mod from_run;
 pub mod grid;
 pub mod gsd;

@@ -17,6 +17,7 @@
 //! images in memory ([`true_orthophoto`]'s budget). A cell's colour depends only on the views
 //! that can see it, so the bands give the pixels one pass over every row gives.
 
+use super::footprint_index::{view_ground_box, ViewIndex, XyBox};
 use super::grid::MapGrid;
 use super::local_frame::LocalFrame;
 use geoff3d_core::predictor::RgbImage;
@@ -112,6 +113,16 @@ struct Prepared {
     centre: Vec3,
 }
 
+impl From<&OrthoCamera> for Prepared {
+    fn from(c: &OrthoCamera) -> Self {
+        Prepared {
+            k: c.k,
+            w2c: c.c2w.inverse(),
+            centre: c.c2w.t,
+        }
+    }
+}
+
 /// The orthophoto's pixels and what made them.
 pub struct Orthophoto {
     pub pixels: Vec<[u8; 4]>,
@@ -193,14 +204,7 @@ pub fn colour_rows(
             rows.start, rows.end, grid.height
         ));
     }
-    let prepared: Vec<Prepared> = cameras
-        .iter()
-        .map(|c| Prepared {
-            k: c.k,
-            w2c: c.c2w.inverse(),
-            centre: c.c2w.t,
-        })
-        .collect();
+    let prepared: Vec<Prepared> = cameras.iter().map(Prepared::from).collect();
     let dsm_per_cell = grid.cell / dsm.grid.cell;
     let (lowest, top) = dsm.height_range();
     let bucket_rows = (rows.start / BUCKET)..rows.end.div_ceil(BUCKET);
@@ -457,7 +461,7 @@ struct Cell {
 
 /// Per bucket of ortho cells in `bucket_rows` (row by row), the views whose image can contain
 /// one of its DSM points (corners of the bucket at the lowest and highest DSM heights,
-/// projected).
+/// projected), among those whose ground box meets the bucket's ([`ViewIndex`]).
 fn footprint_buckets(
     grid: &MapGrid,
     frame: &LocalFrame,
@@ -466,7 +470,9 @@ fn footprint_buckets(
     bucket_rows: &std::ops::Range<usize>,
 ) -> Vec<Vec<usize>> {
     let across = grid.width.div_ceil(BUCKET);
-    (across * bucket_rows.start..across * bucket_rows.end)
+    let ids = across * bucket_rows.start..across * bucket_rows.end;
+    let corners: Vec<Vec<Vec3>> = ids
+        .clone()
         .into_par_iter()
         .map(|b| {
             let (bx, by) = ((b % across * BUCKET) as f64, (b / across * BUCKET) as f64);
@@ -474,12 +480,38 @@ fn footprint_buckets(
                 ((b % across + 1) * BUCKET).min(grid.width) as f64,
                 ((b / across + 1) * BUCKET).min(grid.height) as f64,
             );
-            let corners: Vec<Vec3> = [(bx, by), (ex, by), (bx, ey), (ex, ey)]
+            [(bx, by), (ex, by), (bx, ey), (ex, ey)]
                 .iter()
                 .flat_map(|&(x, y)| [frame.at(x, y, lo), frame.at(x, y, hi)])
-                .collect();
-            (0..views.len())
-                .filter(|&i| may_see(&views[i], &corners))
+                .collect()
+        })
+        .collect();
+    // A cell's point lies within its bucket's corners up to the frame's curvature over one
+    // bucket (micrometres): one cell of margin covers it many times.
+    let margin = grid.cell;
+    let boxes: Vec<XyBox> = corners.iter().map(|c| XyBox::around(c, margin)).collect();
+    let Some(extent) = boxes.iter().copied().reduce(|a, b| a.union(&b)) else {
+        return Vec::new();
+    };
+    let (zlo, zhi) = corners
+        .iter()
+        .flatten()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| {
+            (a.min(p.z), b.max(p.z))
+        });
+    let ground: Vec<Option<XyBox>> = views
+        .iter()
+        .map(|v| view_ground_box(&v.w2c.inverse(), &v.k, (zlo - margin, zhi + margin), margin))
+        .collect();
+    let index = ViewIndex::new(ground, extent, 4.0 * BUCKET as f64 * grid.cell);
+    corners
+        .par_iter()
+        .zip(&boxes)
+        .map(|(corners, b)| {
+            index
+                .candidates(b)
+                .into_iter()
+                .filter(|&i| may_see(&views[i], corners))
                 .collect()
         })
         .collect()
@@ -772,6 +804,69 @@ mod tests {
             cameras,
             images,
         }
+    }
+
+    #[test]
+    fn the_view_index_keeps_every_view_that_sees_a_cell() {
+        let s = survey();
+        let dsm = DsmSurface {
+            grid: &s.grid,
+            values: &s.values,
+            nodata: -9999.0,
+        };
+        // The nadir views, and views tilted 30°, 60° and 85° towards north and east.
+        let mut cameras = s.cameras.clone();
+        for (deg, x, y) in [
+            (30.0, -60.0, -40.0),
+            (60.0, 0.0, -120.0),
+            (85.0, -150.0, 0.0),
+        ] {
+            let (c, sn) = (f64::to_radians(deg).cos(), f64::to_radians(deg).sin());
+            let down = Mat3::new(1.0, 0.0, 0.0, 0.0, -1.0, 0.0, 0.0, 0.0, -1.0);
+            let about_x = Mat3::new(1.0, 0.0, 0.0, 0.0, c, -sn, 0.0, sn, c);
+            let about_y = Mat3::new(c, 0.0, sn, 0.0, 1.0, 0.0, -sn, 0.0, c);
+            for r in [about_x * down, about_y * down] {
+                cameras.push(OrthoCamera {
+                    c2w: Se3::new(r, Vec3::new(x, y, 60.0)),
+                    k: cameras[0].k,
+                });
+            }
+        }
+        let prepared: Vec<Prepared> = cameras.iter().map(Prepared::from).collect();
+        let range = dsm.height_range();
+        let (across, down) = (
+            s.grid.width.div_ceil(BUCKET),
+            s.grid.height.div_ceil(BUCKET),
+        );
+        let indexed = footprint_buckets(&s.grid, &s.frame, range, &prepared, &(0..down));
+        let dsm_per_cell = s.grid.cell / dsm.grid.cell;
+        let (mut kept, mut dropped) = (0, 0);
+        for (b, views) in indexed.iter().enumerate() {
+            let (bx, by) = (b % across * BUCKET, b / across * BUCKET);
+            for (i, v) in prepared.iter().enumerate() {
+                if views.contains(&i) {
+                    kept += 1;
+                    continue;
+                }
+                dropped += 1;
+                for y in by..(by + BUCKET).min(s.grid.height) {
+                    for x in bx..(bx + BUCKET).min(s.grid.width) {
+                        let Some(h) = dsm.height_at_cell(
+                            ((x as f64 + 0.5) * dsm_per_cell) as i64,
+                            ((y as f64 + 0.5) * dsm_per_cell) as i64,
+                        ) else {
+                            continue;
+                        };
+                        let p = v.w2c.apply(&s.frame.at(x as f64 + 0.5, y as f64 + 0.5, h));
+                        let inside = v.k.project(&p).is_some_and(|(u, w)| {
+                            u >= 0.0 && w >= 0.0 && u < v.k.width as f64 && w < v.k.height as f64
+                        });
+                        assert!(!inside, "view {i} sees cell ({x}, {y}) of bucket {b}");
+                    }
+                }
+            }
+        }
+        assert!(kept > 0 && dropped > kept, "kept {kept}, dropped {dropped}");
     }
 
     #[test]

@@ -22,9 +22,10 @@ use std::path::{Path, PathBuf};
 
 pub const MAPS_DIR: &str = "maps";
 pub const ORTHO_PLAN_FILE: &str = "ortho.json";
-/// The start of the note a finish that left the orthophoto to tasks writes (the assembly
-/// removes it).
+/// The start of the note a finish that left the orthophoto to tasks writes.
 const PENDING_NOTE: &str = "orthophoto.tif left to";
+/// The start of every note on the orthophoto (the assembly replaces them with its own).
+const ORTHO_NOTES: &str = "orthophoto";
 
 /// `maps/ortho.json`: the parts' rows and the key of what they are coloured from.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -218,20 +219,25 @@ pub fn colour_part(req: &RunRequest, p: usize) -> Result<PartTask, SlrfError> {
     }
     let inputs = inputs(req.out)?;
     let part = colour(req, &inputs, &settings, rows.clone())?;
-    let (pixels_path, record_path) = part_paths(req.out, p);
+    let views = part.used.len();
+    write_part(req.out, &plan, p, &part)?;
+    Ok(PartTask::Coloured { rows, views })
+}
+
+/// Writes part `p`'s pixels, then its record: a part is done when its record is there and its
+/// pixels match it.
+fn write_part(out: &Path, plan: &OrthoPlan, p: usize, part: &OrthoPart) -> Result<(), SlrfError> {
+    let (pixels_path, record_path) = part_paths(out, p);
     let bytes: Vec<u8> = part.pixels.iter().flatten().copied().collect();
     write_atomic(&pixels_path, &bytes)?;
-    let views = part.used.len();
     let record = PartRecord {
         key: plan.key.clone(),
         part: p,
-        width: bytes.len() / 4 / rows.len(),
-        coloured: part,
+        width: bytes.len() / 4 / part.rows.len().max(1),
+        coloured: part.clone(),
     };
     let text = serde_json::to_string_pretty(&record).expect("serialises") + "\n";
-    // The record last: a part is done when its record is there and its pixels match it.
-    write_atomic(&record_path, text.as_bytes())?;
-    Ok(PartTask::Coloured { rows, views })
+    Ok(write_atomic(&record_path, text.as_bytes())?)
 }
 
 /// What `assemble` made: the orthophoto's report (none when it could not be made, a note
@@ -260,7 +266,12 @@ pub fn assemble(req: &RunRequest) -> Result<Assembled, SlrfError> {
                 from_tasks += 1;
                 parts.push(part);
             }
-            None => parts.push(colour(req, &inputs, &settings, rows.clone())?),
+            None => {
+                // Kept like a task's, so that putting the parts together again reads it.
+                let part = colour(req, &inputs, &settings, rows.clone())?;
+                write_part(req.out, &plan, p, &part)?;
+                parts.push(part);
+            }
         }
     }
     let made = write_orthophoto_parts(req.out, &inputs.dsm, &settings, parts);
@@ -297,7 +308,8 @@ fn record_in_report(
         }
     }
     if let Some(all) = report["notes"].as_array_mut() {
-        all.retain(|n| !n.as_str().is_some_and(|n| n.starts_with(PENDING_NOTE)));
+        // The finish's note that the orthophoto is pending, or an earlier assembly's notes.
+        all.retain(|n| !n.as_str().is_some_and(|n| n.starts_with(ORTHO_NOTES)));
         all.extend(notes.iter().map(|n| n.clone().into()));
     }
     report["timings_s"]["orthophoto"] = seconds.into();
