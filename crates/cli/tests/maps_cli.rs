@@ -109,7 +109,9 @@ fn reconstruct_writes_the_maps_and_export_remakes_them() {
         "metrics on the page"
     );
 
-    // export copc remakes the file from the run's cloud; export report the page.
+    // export copc remakes the file from the run's cloud (the same bytes: converted to UTM in
+    // the runs of points the run recorded); export report the page.
+    let copc_before = std::fs::read(run.join("points.copc.laz")).unwrap();
     std::fs::remove_file(run.join("points.copc.laz")).unwrap();
     let out = ok(&geoff3d()
         .args(["export", "copc"])
@@ -117,6 +119,10 @@ fn reconstruct_writes_the_maps_and_export_remakes_them() {
         .output()
         .unwrap());
     assert!(out.contains("octree nodes"), "{out}");
+    assert!(
+        std::fs::read(run.join("points.copc.laz")).unwrap() == copc_before,
+        "export copc remade other bytes"
+    );
     let again = geoff3d_io::copc::read_copc(&run.join("points.copc.laz")).unwrap();
     assert_eq!(
         again.nodes.iter().map(|n| n.points.len()).sum::<usize>(),

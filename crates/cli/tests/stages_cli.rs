@@ -150,9 +150,32 @@ fn staged_run_is_byte_identical_to_one_process() {
     same_outputs(&whole, &staged);
     let report = std::fs::read_to_string(staged.join("report.json")).unwrap();
     assert!(report.contains(&format!("fused in {n} bands")), "{report}");
+    // The point files were put together from the bands' files, not written from the cloud.
+    assert!(
+        report.contains(&format!(
+            "points.laz put together from the {n} fusion bands' parts"
+        )),
+        "{report}"
+    );
+    assert!(
+        report.contains(&format!(
+            "points.ply put together from the {n} fusion bands' clouds"
+        )),
+        "{report}"
+    );
     // The finish took the alignment `run align` computed.
     assert!(
         report.contains("alignment taken from chunks/aligned.json"),
+        "{report}"
+    );
+    // A band's part lost: the finish codes points.laz itself, the same bytes, and says why.
+    std::fs::remove_file(staged.join("fused/band_00000.lazpart")).unwrap();
+    ok(&run_stage("finish", &staged, NO_ARGS));
+    same_outputs(&whole, &staged);
+    let report = std::fs::read_to_string(staged.join("report.json")).unwrap();
+    assert!(
+        report.contains("points.laz coded here, its bands' parts could not be put together")
+            && report.contains("band_00000.lazpart"),
         "{report}"
     );
     // The orthophoto as part tasks: the finish leaves it to them, the parts run in reverse

@@ -15,7 +15,7 @@ use rayon::prelude::*;
 use std::path::Path;
 
 /// Coordinates are stored as integers times this scale (LAS convention): 1 mm.
-pub(crate) const LAS_SCALE: f64 = 0.001;
+pub const LAS_SCALE: f64 = 0.001;
 
 /// Points converted per rayon task in [`write_las_utm`]: large enough to amortise scheduling,
 /// small enough to balance a 10M-point cloud over all cores.
@@ -227,7 +227,7 @@ pub fn write_las(path: &Path, cloud: &PointCloud) -> Result<()> {
 /// offset needs the UTM extent before the first point is written. Point formats stay 0/2:
 /// LAS 1.4 allows the WKT bit with them, and they keep the file small.
 pub fn write_las_utm(path: &Path, cloud_local: &PointCloud, origin: Geodetic) -> Result<UtmZone> {
-    let (zone, utm) = cloud_to_utm(path, cloud_local, origin)?;
+    let (zone, utm) = cloud_to_utm(path, cloud_local, origin, &[cloud_local.len()])?;
     write_las_utm_points(path, &utm, cloud_local.colors.as_deref(), &zone.wkt())?;
     Ok(zone)
 }
@@ -238,6 +238,7 @@ pub fn cloud_to_utm(
     path: &Path,
     cloud_local: &PointCloud,
     origin: Geodetic,
+    segments: &[usize],
 ) -> Result<(UtmZone, Vec<[f64; 3]>)> {
     cloud_local
         .check_lengths()
@@ -250,7 +251,10 @@ pub fn cloud_to_utm(
     }
     let zone = UtmZone::for_position(origin.lat, origin.lon);
     // A non-finite ENU point stays non-finite through the conversion; the core refuses it.
-    Ok((zone, enu_to_utm(&cloud_local.points, origin, zone)))
+    Ok((
+        zone,
+        enu_to_utm(&cloud_local.points, origin, zone, segments),
+    ))
 }
 
 /// Write points already in a UTM zone (easting, northing, height; [`enu_to_utm`]) as LAS/LAZ
@@ -266,15 +270,35 @@ pub fn write_las_utm_points(
 
 /// Local ENU about `origin` to (easting, northing, ellipsoidal height) in `zone`, in parallel,
 /// interpolated within nanometres of the exact conversion where points come spatially ordered
-/// ([`geoff3d_core::enu_utm`]); the batches are fixed, so the result does not depend on threads.
-pub fn enu_to_utm(points: &[[f64; 3]], origin: Geodetic, zone: UtmZone) -> Vec<[f64; 3]> {
+/// ([`geoff3d_core::enu_utm`]). The batches are fixed pieces of each segment (lengths, in
+/// order: a fused cloud's tile rows), so a point's result depends on its segment alone, not on
+/// the threads, nor on whether the segments are converted together or apart. Points beyond the
+/// segments make one more.
+pub fn enu_to_utm(
+    points: &[[f64; 3]],
+    origin: Geodetic,
+    zone: UtmZone,
+    segments: &[usize],
+) -> Vec<[f64; 3]> {
     let conv = EnuToUtm::new(origin, zone);
     let mut out = vec![[0.0; 3]; points.len()];
-    out.par_chunks_mut(UTM_CHUNK)
-        .zip(points.par_chunks(UTM_CHUNK))
-        .for_each(|(out, local)| {
-            conv.convert_batch(local, out);
-        });
+    let mut batches = Vec::new();
+    let (mut rest_out, mut rest_in) = (&mut out[..], points);
+    for &len in segments {
+        let len = len.min(rest_in.len());
+        let (o, o_tail) = rest_out.split_at_mut(len);
+        let (i, i_tail) = rest_in.split_at(len);
+        batches.extend(o.chunks_mut(UTM_CHUNK).zip(i.chunks(UTM_CHUNK)));
+        (rest_out, rest_in) = (o_tail, i_tail);
+    }
+    batches.extend(
+        rest_out
+            .chunks_mut(UTM_CHUNK)
+            .zip(rest_in.chunks(UTM_CHUNK)),
+    );
+    batches.into_par_iter().for_each(|(out, local)| {
+        conv.convert_batch(local, out);
+    });
     out
 }
 
@@ -883,7 +907,7 @@ mod tests {
         let points: Vec<[f64; 3]> = (0..n)
             .map(|i| [i as f64 * 0.1, -(i as f64) * 0.05, 1.0])
             .collect();
-        let utm = enu_to_utm(&points, origin, zone);
+        let utm = enu_to_utm(&points, origin, zone, &[points.len()]);
         let exact = EnuToUtm::new(origin, zone);
         for i in [0, UTM_CHUNK - 1, UTM_CHUNK, n - 1] {
             let e = exact.exact(&points[i]);
@@ -891,5 +915,34 @@ mod tests {
             assert!((0..3).all(|k| (utm[i][k] - e[k]).abs() < 2e-8), "{i}");
         }
         assert!(!zone.north && zone.number == 56);
+    }
+
+    #[test]
+    fn segments_converted_apart_match_the_whole() {
+        let origin = Geodetic::new(45.03, 7.62, 300.0);
+        let zone = UtmZone::for_position(origin.lat, origin.lon);
+        let segments = [UTM_CHUNK + 5, 3, 2 * UTM_CHUNK];
+        let n: usize = segments.iter().sum();
+        let points: Vec<[f64; 3]> = (0..n)
+            .map(|i| [(i % 977) as f64 * 0.3, i as f64 * 0.01, (i % 13) as f64])
+            .collect();
+        let whole = enu_to_utm(&points, origin, zone, &segments);
+        let mut apart = Vec::new();
+        let mut start = 0;
+        for len in segments {
+            apart.extend(enu_to_utm(
+                &points[start..start + len],
+                origin,
+                zone,
+                &[len],
+            ));
+            start += len;
+        }
+        assert_eq!(whole, apart);
+        // Points beyond the segments are converted as one more.
+        let short = enu_to_utm(&points, origin, zone, &segments[..2]);
+        let tail = enu_to_utm(&points[UTM_CHUNK + 8..], origin, zone, &[]);
+        assert_eq!(short[UTM_CHUNK + 8..], tail[..]);
+        assert_eq!(short[..UTM_CHUNK + 8], whole[..UTM_CHUNK + 8]);
     }
 }

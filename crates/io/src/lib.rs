@@ -21,6 +21,8 @@ pub mod error;
 pub mod image_meta;
 pub mod jpeg;
 pub mod las;
+mod las14;
+pub mod laz_parts;
 pub mod natural;
 pub mod npy;
 pub mod ply;

@@ -7,7 +7,7 @@
 
 use crate::error::{IoError, Result};
 use std::io::Write as _;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 /// A point cloud in memory. Coordinates are f64 (the scene frame, metres); the optional
 /// attributes, when present, have one entry per point.
@@ -668,6 +668,124 @@ pub fn write_ply(path: &Path, cloud: &PointCloud, precision: CoordPrecision) -> 
         .map_err(|e| IoError::io(path, e))
 }
 
+/// Writes as one PLY file the clouds of `parts` one after the other: binary little-endian PLY
+/// files of one vertex element with the same properties (as [`write_ply`] writes them), whose
+/// records are copied, not decoded. The file is the one [`write_ply`] writes for the clouds
+/// concatenated. Atomic; returns the points written.
+pub fn write_ply_from_parts(path: &Path, parts: &[PathBuf]) -> Result<u64> {
+    // The count's line, with the newline before it so that no comment can match.
+    let vertex_line = |n: usize| format!("\nelement vertex {n}\n");
+    let mut heads = Vec::with_capacity(parts.len());
+    for part in parts {
+        let head = part_header(part)?;
+        // The same properties: the headers agree but for the count.
+        if let Some(first) = heads.first() {
+            let shape = |h: &PartHeader| h.text.replacen(&vertex_line(h.count), "", 1);
+            if shape(first) != shape(&head) {
+                return Err(IoError::format(
+                    part,
+                    format!("its properties differ from those of {}", parts[0].display()),
+                ));
+            }
+        }
+        heads.push(head);
+    }
+    let Some(first) = heads.first() else {
+        return Err(IoError::format(path, "no PLY parts to put together"));
+    };
+    let total: usize = heads.iter().map(|h| h.count).sum();
+    let header = first
+        .text
+        .replacen(&vertex_line(first.count), &vertex_line(total), 1);
+    crate::atomic::write_atomic_seekable(path, |w| {
+        use std::io::{Read, Seek, SeekFrom};
+        w.write_all(header.as_bytes())?;
+        for (part, head) in parts.iter().zip(&heads) {
+            let named =
+                |e: std::io::Error| std::io::Error::other(format!("{}: {e}", part.display()));
+            let mut f = std::fs::File::open(part).map_err(named)?;
+            f.seek(SeekFrom::Start(head.text.len() as u64))
+                .map_err(named)?;
+            let copied = std::io::copy(&mut f.take(head.body), w).map_err(named)?;
+            if copied != head.body {
+                return Err(named(std::io::Error::other(
+                    "shorter than when it was read",
+                )));
+            }
+        }
+        Ok(())
+    })?;
+    Ok(total as u64)
+}
+
+/// What [`write_ply_from_parts`] needs of a part: its header's text, its points, the bytes
+/// of its records.
+struct PartHeader {
+    text: String,
+    count: usize,
+    body: u64,
+}
+
+/// Bytes read to find a part's header (ours are a few hundred).
+const PART_HEADER_MAX: u64 = 64 * 1024;
+
+/// A part's header, refusing what [`write_ply_from_parts`] cannot copy: another encoding or
+/// element, list properties, records of the wrong length.
+fn part_header(path: &Path) -> Result<PartHeader> {
+    use std::io::Read;
+    let f = std::fs::File::open(path).map_err(|e| IoError::io(path, e))?;
+    let len = f.metadata().map_err(|e| IoError::io(path, e))?.len();
+    let mut prefix = Vec::new();
+    f.take(PART_HEADER_MAX)
+        .read_to_end(&mut prefix)
+        .map_err(|e| IoError::io(path, e))?;
+    let h = parse_header(&prefix, path)?;
+    let bad = |m: &str| {
+        Err(IoError::format(
+            path,
+            format!("cannot be put together: {m}"),
+        ))
+    };
+    if h.encoding != Encoding::BinaryLe {
+        return bad("not binary little-endian");
+    }
+    let [vertex] = &h.elements[..] else {
+        return bad("not one vertex element");
+    };
+    if vertex.name != "vertex" {
+        return bad("not one vertex element");
+    }
+    let mut record = 0u64;
+    for p in &vertex.props {
+        match p.kind {
+            PropKind::Scalar(s) => record += s.size() as u64,
+            PropKind::List { .. } => return bad("a list property"),
+        }
+    }
+    let body = len - h.body_start as u64;
+    if body != vertex.count as u64 * record {
+        return Err(IoError::format(
+            path,
+            format!(
+                "{body} bytes of records, {} points of {record} bytes expected",
+                vertex.count
+            ),
+        ));
+    }
+    // Copied as it is: a header that is not UTF-8 is refused rather than changed.
+    let Ok(text) = String::from_utf8(prefix[..h.body_start].to_vec()) else {
+        return bad("its header is not UTF-8");
+    };
+    if !text.contains(&format!("\nelement vertex {}\n", vertex.count)) {
+        return bad("its count is not on an `element vertex` line of its own");
+    }
+    Ok(PartHeader {
+        text,
+        count: vertex.count,
+        body,
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -772,5 +890,105 @@ mod tests {
         }
         let c = parse_ply(empty_element, p()).unwrap();
         assert_eq!(c.points, vec![[1.0, 2.0, 3.0]]);
+    }
+
+    fn cloud(range: std::ops::Range<usize>, colors: bool) -> PointCloud {
+        let points: Vec<[f64; 3]> = range
+            .clone()
+            .map(|i| [i as f64 * 0.5, -(i as f64), 3.25])
+            .collect();
+        PointCloud {
+            colors: colors.then(|| range.clone().map(|i| [i as u8, 7, 9]).collect()),
+            confidence: Some(range.map(|i| i as f32 * 0.1).collect()),
+            normals: None,
+            points,
+        }
+    }
+
+    fn concat(parts: &[PointCloud]) -> PointCloud {
+        let mut out = cloud(0..0, true);
+        for c in parts {
+            out.points.extend(&c.points);
+            out.colors
+                .as_mut()
+                .unwrap()
+                .extend(c.colors.as_ref().unwrap());
+            out.confidence
+                .as_mut()
+                .unwrap()
+                .extend(c.confidence.as_ref().unwrap());
+        }
+        out
+    }
+
+    #[test]
+    fn parts_put_together_are_the_file_of_the_clouds_concatenated() {
+        let dir = tempfile::tempdir().unwrap();
+        let clouds = [cloud(0..5, true), cloud(5..5, true), cloud(5..1005, true)];
+        let files: Vec<PathBuf> = clouds
+            .iter()
+            .enumerate()
+            .map(|(k, c)| {
+                let f = dir.path().join(format!("band_{k}.ply"));
+                write_ply(&f, c, CoordPrecision::Float).unwrap();
+                f
+            })
+            .collect();
+        let whole = dir.path().join("whole.ply");
+        write_ply(&whole, &concat(&clouds), CoordPrecision::Float).unwrap();
+        let assembled = dir.path().join("assembled.ply");
+        assert_eq!(write_ply_from_parts(&assembled, &files).unwrap(), 1005);
+        assert_eq!(
+            std::fs::read(&assembled).unwrap(),
+            std::fs::read(&whole).unwrap()
+        );
+    }
+
+    #[test]
+    fn parts_that_cannot_be_copied_together_are_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        let put = |name: &str, bytes: &[u8]| {
+            let f = dir.path().join(name);
+            std::fs::write(&f, bytes).unwrap();
+            f
+        };
+        let good = dir.path().join("good.ply");
+        write_ply(&good, &cloud(0..3, true), CoordPrecision::Float).unwrap();
+        let grey = dir.path().join("grey.ply");
+        write_ply(&grey, &cloud(0..3, false), CoordPrecision::Float).unwrap();
+        let double = dir.path().join("double.ply");
+        write_ply(&double, &cloud(0..3, true), CoordPrecision::Double).unwrap();
+        let bytes = std::fs::read(&good).unwrap();
+        let cut = put("cut.ply", &bytes[..bytes.len() - 2]);
+        let ascii = put(
+            "ascii.ply",
+            b"ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nproperty float y\n\
+              property float z\nend_header\n1 2 3\n",
+        );
+        let faces = put(
+            "faces.ply",
+            b"ply\nformat binary_little_endian 1.0\nelement vertex 0\nproperty float x\n\
+              element face 0\nproperty list uchar int vertex_indices\nend_header\n",
+        );
+        let out = dir.path().join("points.ply");
+        for (bad, why) in [
+            (&grey, "properties differ"),
+            (&double, "properties differ"),
+            (&cut, "bytes of records"),
+            (&ascii, "binary little-endian"),
+            (&faces, "one vertex element"),
+        ] {
+            let err = write_ply_from_parts(&out, &[good.clone(), bad.clone()]).unwrap_err();
+            let text = err.to_string();
+            assert!(text.contains(why), "{text}");
+            assert!(
+                text.contains(bad.file_name().unwrap().to_str().unwrap()),
+                "{text}"
+            );
+        }
+        let gone = dir.path().join("gone.ply");
+        assert!(write_ply_from_parts(&out, &[good, gone]).is_err());
+        assert!(write_ply_from_parts(&out, &[]).is_err());
+        assert!(!out.exists());
     }
 }

@@ -49,7 +49,11 @@ def fusion_bands_used(run_dir):
         notes = json.load(f)["notes"]
     used = [n for n in notes if n.startswith("fused in ")]
     assert used, f"the finish did not use the fusion bands: {notes}"
-    return int(used[0].split()[2])
+    bands = int(used[0].split()[2])
+    for f, what in [("points.laz", "parts"), ("points.ply", "clouds")]:
+        note = f"{f} put together from the {bands} fusion bands' {what}"
+        assert note in notes, f"{f} was not put together from the bands: {notes}"
+    return bands
 
 
 def ortho_parts_from_tasks(run_dir):

@@ -4,6 +4,7 @@
 
 use anyhow::{bail, Context, Result};
 use clap::{Args, Subcommand};
+use geoff3d_io::ply::PointCloud;
 use geoff3d_slrf::maps::copc::{write_point_copc, CopcReport};
 use geoff3d_slrf::maps::from_run::{named_cameras, read_dsm, read_georeferenced_cameras};
 use geoff3d_slrf::maps::heights::HeightsReport;
@@ -199,12 +200,32 @@ fn run_heights(report: &serde_json::Value) -> Heights {
     )
 }
 
+/// The run's fused cloud (`points.ply`) in the origin's UTM zone, converted in the runs of
+/// points the run recorded (older runs: as one), so the files made from it are the run's.
+fn run_cloud_utm(
+    dir: &Path,
+    report: &serde_json::Value,
+    origin: geoff3d_core::Geodetic,
+) -> Result<(PointCloud, Vec<[f64; 3]>)> {
+    let path = dir.join("points.ply");
+    let cloud = geoff3d_io::ply::read_ply(&path)?;
+    let rows: Vec<usize> =
+        serde_json::from_value(report["outputs"]["point_rows"].clone()).unwrap_or_default();
+    let rows = if rows.iter().sum::<usize>() == cloud.len() {
+        rows
+    } else {
+        Vec::new()
+    };
+    let utm = geoff3d_io::las::cloud_to_utm(&path, &cloud, origin, &rows)?.1;
+    Ok((cloud, utm))
+}
+
 /// Make RUN_DIR/points.copc.laz from the run's fused cloud and record it in report.json.
 pub fn export_copc(dir: &Path) -> Result<CopcReport> {
     let (_, origin) = read_georeferenced_cameras(dir, "COPC")?;
     let (mut report, report_path) = read_report(dir)?;
-    let cloud = geoff3d_io::ply::read_ply(&dir.join("points.ply"))?;
-    let copc = write_point_copc(dir, &cloud, None, origin, &run_heights(&report))?;
+    let (cloud, utm) = run_cloud_utm(dir, &report, origin)?;
+    let copc = write_point_copc(dir, &cloud, Some(&utm), origin, &run_heights(&report))?;
     report["outputs"]["copc"] = serde_json::to_value(&copc)?;
     record_file(&mut report, &copc.file);
     write_report(&report_path, &report)?;
@@ -323,7 +344,7 @@ pub fn export_dsm(dir: &Path, settings: &MapSettings) -> Result<DsmReport> {
         )
     })?;
     let heights = run_heights(&report);
-    let cloud = geoff3d_io::ply::read_ply(&dir.join("points.ply"))?;
+    let (cloud, utm) = run_cloud_utm(dir, &report, origin)?;
     let cameras: Vec<_> = cams
         .cameras
         .iter()
@@ -331,7 +352,7 @@ pub fn export_dsm(dir: &Path, settings: &MapSettings) -> Result<DsmReport> {
         .collect();
     let inputs = MapInputs {
         cloud: &cloud,
-        utm: None,
+        utm: Some(utm),
         cameras: &cameras,
         origin,
         voxel,

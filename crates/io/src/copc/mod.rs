@@ -14,7 +14,7 @@
 //! them with an unseeded random generator, and pins an older `las`.
 
 mod check;
-mod layout;
+mod hierarchy;
 mod octree;
 mod read;
 
@@ -24,7 +24,8 @@ pub use read::{read_copc, CopcFile, CopcNode};
 
 use crate::error::{IoError, Result};
 use crate::las::{las_offsets, refuse_unstorable, LAS_SCALE};
-use layout::{Layout, PointRecord};
+use crate::las14::{CopcInfo, Layout, Patch, PointRecord};
+use hierarchy::Entry;
 use rayon::prelude::*;
 use std::io::{Seek, SeekFrom, Write};
 use std::path::Path;
@@ -101,7 +102,11 @@ pub fn write_copc(
         colors.is_some(),
         offsets,
         [min, max],
-        cube,
+        Some(CopcInfo {
+            center: cube.center,
+            halfsize: cube.halfsize,
+            root_spacing: cube.root_spacing(),
+        }),
         wkt,
     )
     .map_err(|m| IoError::format(path, format!("COPC: {m}")))?;
@@ -119,7 +124,7 @@ pub fn write_copc(
                         xyz: quantised[i as usize],
                         rgb: colors.map(|c| c[i as usize]),
                     });
-                    layout.compress_chunk(records)
+                    layout.coder().compress_chunk(records)
                 })
                 .collect();
             for (node, chunk) in batch.iter().zip(chunks) {
@@ -129,7 +134,7 @@ pub fn write_copc(
                     point_count: node.points.len() as u64,
                     byte_count: chunk.len() as u64,
                 });
-                entries.push(layout::Entry {
+                entries.push(Entry {
                     key: node.key,
                     offset: at,
                     bytes: chunk.len() as u64,
@@ -141,13 +146,13 @@ pub fn write_copc(
         let chunk_table_offset = at;
         chunk_table.write_to(&mut *w, layout.laz_vlr())?;
         let evlr_offset = w.stream_position()?;
-        let hierarchy = layout::hierarchy_evlr(&entries)?;
+        let hierarchy = hierarchy::hierarchy_evlr(&entries)?;
         w.write_all(&hierarchy)?;
         bytes = w.stream_position()?;
         w.seek(SeekFrom::Start(0))?;
         layout.write_prefix(
             w,
-            Some(layout::Patch {
+            Some(Patch {
                 chunk_table_offset,
                 evlr_offset,
                 hierarchy_entries: entries.len() as u64,

@@ -3,9 +3,9 @@
 //! offset and size its entry gives (no chunk table, no sequential LAZ stream). It checks what
 //! the format requires on the way, so the tests can hold a written file to COPC 1.0.
 
-use super::layout::{COPC_USER_ID, HIERARCHY_RECORD_ID, INFO_RECORD_ID};
 use super::octree::{Cube, NodeKey};
 use crate::error::{IoError, Result};
+use crate::las14::{COPC_USER_ID, HIERARCHY_RECORD_ID, INFO_RECORD_ID};
 use laz::record::{LayeredPointRecordDecompressor, RecordDecompressor};
 use std::io::Cursor;
 use std::path::Path;

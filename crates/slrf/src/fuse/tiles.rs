@@ -186,6 +186,13 @@ impl TiledGrid {
 
     /// The fused cloud of every tile, tiles in order.
     pub fn into_cloud(self) -> PointCloud {
+        self.into_cloud_and_rows().0
+    }
+
+    /// The fused cloud of every tile, tiles in order, and the points of each tile row that
+    /// holds any, in order (where the point files' coding restarts: the same runs whether the
+    /// rows are fused together or in bands).
+    pub fn into_cloud_and_rows(self) -> (PointCloud, Vec<usize>) {
         let mut tiles: Vec<(Tile, TileGrid)> = self.shards.into_iter().flatten().collect();
         tiles.sort_unstable_by_key(|(t, _)| *t);
         // Every index goes before the output is allocated: only the cells and the output are
@@ -193,6 +200,18 @@ impl TiledGrid {
         for (_, grid) in &mut tiles {
             grid.seal();
         }
+        let mut rows: Vec<(i64, usize)> = Vec::new();
+        for (t, grid) in &tiles {
+            match rows.last_mut() {
+                Some((ty, n)) if *ty == t.ty => *n += grid.len(),
+                _ => rows.push((t.ty, grid.len())),
+            }
+        }
+        let rows = rows
+            .into_iter()
+            .map(|(_, n)| n)
+            .filter(|&n| n > 0)
+            .collect();
         geoff3d_core::allocator::release_freed_memory();
         let mut cloud = zeroed_fused_cloud(tiles.iter().map(|(_, g)| g.len()).sum());
         // Each tile's run of the output, in tile order; the tiles fill them in parallel.
@@ -209,7 +228,7 @@ impl TiledGrid {
             .for_each(|((_, grid), run)| grid.write_into(run));
         drop(tiles);
         geoff3d_core::allocator::release_freed_memory();
-        cloud
+        (cloud, rows)
     }
 }
 
@@ -313,9 +332,17 @@ mod tests {
         let bands = [(i64::MIN / 2, mid), (mid, i64::MAX / 2)].map(|(x, y)| {
             let mut g = TiledGrid::band(0.25, VoxelKeep::MostConfident, x, y);
             g.add_views(&views);
-            g.into_cloud()
+            g.into_cloud_and_rows()
         });
-        assert_eq!(concat(bands.into()), a);
+        // The rows: the runs of equal tile row in the cloud, the same fused whole or in bands.
+        let mut g = TiledGrid::new(0.25, VoxelKeep::MostConfident);
+        g.add_views(&views);
+        let (_, whole_rows) = g.into_cloud_and_rows();
+        let runs: Vec<usize> = rows.chunk_by(|x, y| x == y).map(<[i64]>::len).collect();
+        assert_eq!(whole_rows, runs);
+        let band_rows: Vec<usize> = bands.iter().flat_map(|b| b.1.clone()).collect();
+        assert_eq!(band_rows, whole_rows);
+        assert_eq!(concat(bands.map(|b| b.0).into()), a);
     }
 
     #[test]

@@ -43,7 +43,7 @@ pub fn write_point_copc(
     let utm = match utm {
         Some(u) if u.len() == cloud.len() => u,
         _ => {
-            converted = geoff3d_io::las::cloud_to_utm(&path, cloud, origin)?.1;
+            converted = geoff3d_io::las::cloud_to_utm(&path, cloud, origin, &[cloud.len()])?.1;
             &converted
         }
     };

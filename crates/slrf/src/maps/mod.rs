@@ -208,7 +208,12 @@ pub fn write_dsm(
     let zone = UtmZone::for_position(inputs.origin.lat, inputs.origin.lon);
     let utm = match inputs.utm {
         Some(utm) if utm.len() == inputs.cloud.len() => utm,
-        _ => geoff3d_io::las::enu_to_utm(&inputs.cloud.points, inputs.origin, zone),
+        _ => geoff3d_io::las::enu_to_utm(
+            &inputs.cloud.points,
+            inputs.origin,
+            zone,
+            &[inputs.cloud.len()],
+        ),
     };
     let grid = MapGrid::covering(&utm, cell)?;
     let (values, fill) = dsm::surface(&utm, &grid, settings.max_hole_cells);

@@ -252,6 +252,9 @@ pub struct Fused {
     pub cloud: PointCloud,
     /// Points offered to the grid within its range.
     pub n_input: u64,
+    /// The points of each tile row holding any, in order: the runs `points.laz` is coded in
+    /// (`geoff3d_io::laz_parts`), the same for the whole run as for its bands.
+    pub rows: Vec<usize>,
 }
 
 /// The whole run's fusion in this process.
@@ -273,27 +276,50 @@ pub fn fuse_run(
             crate::fuse::VOXEL_RANGE as f64 * voxel / 1000.0
         ));
     }
+    let n_input = grid.n_input();
+    let (cloud, rows) = grid.into_cloud_and_rows();
     Ok(Fused {
-        n_input: grid.n_input(),
-        cloud: grid.into_cloud(),
+        cloud,
+        n_input,
+        rows,
     })
 }
 
-/// The `--max-points` cap: a seeded subsample, in order.
-pub fn cap_points(req: &RunRequest, cloud: PointCloud, notes: &mut Vec<String>) -> PointCloud {
+/// The `--max-points` cap: a seeded subsample, in order, with the points each row keeps.
+/// `None`: no cap applied (the cloud is the fused one).
+pub fn cap_points(
+    req: &RunRequest,
+    fused: &Fused,
+    notes: &mut Vec<String>,
+) -> Option<(PointCloud, Vec<usize>)> {
     let s = req.settings;
-    match s.fusion.max_points {
-        Some(max) if cloud.len() > max => {
-            let mut rng = geoff3d_core::rng::rng_for(s.seed, geoff3d_core::rng::Stage::Fusion, 0);
-            let keep = geoff3d_core::rng::choose_sorted(&mut rng, cloud.len(), max);
-            notes.push(format!(
-                "--max-points: kept {max} of {} fused points",
-                cloud.len()
-            ));
-            super::outputs::subset(&cloud, &keep)
+    let max = s.fusion.max_points.filter(|&m| fused.cloud.len() > m)?;
+    let mut rng = geoff3d_core::rng::rng_for(s.seed, geoff3d_core::rng::Stage::Fusion, 0);
+    let keep = geoff3d_core::rng::choose_sorted(&mut rng, fused.cloud.len(), max);
+    notes.push(format!(
+        "--max-points: kept {max} of {} fused points",
+        fused.cloud.len()
+    ));
+    let rows = kept_per_row(&fused.rows, &keep);
+    Some((super::outputs::subset(&fused.cloud, &keep), rows))
+}
+
+/// How many of `keep` (sorted indices) fall in each run of `rows` (lengths); runs left empty
+/// are dropped.
+fn kept_per_row(rows: &[usize], keep: &[usize]) -> Vec<usize> {
+    let mut out = Vec::with_capacity(rows.len());
+    let (mut end, mut k) = (0, 0);
+    for &len in rows {
+        end += len;
+        let start = k;
+        while k < keep.len() && keep[k] < end {
+            k += 1;
         }
-        _ => cloud,
+        if k > start {
+            out.push(k - start);
+        }
     }
+    out
 }
 
 /// One band of a fusion in bands: tile rows `first..end` and the chunks that reach them.
@@ -456,10 +482,13 @@ pub fn fuse_band(
                 .count()
         })
         .sum();
+    let n_input = grid.n_input();
+    let (cloud, rows) = grid.into_cloud_and_rows();
     Ok((
         Fused {
-            n_input: grid.n_input(),
-            cloud: grid.into_cloud(),
+            cloud,
+            n_input,
+            rows,
         },
         missing,
     ))
@@ -468,6 +497,13 @@ pub fn fuse_band(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_capped_cloud_keeps_the_points_of_each_row_it_keeps() {
+        assert_eq!(kept_per_row(&[3, 2, 4], &[0, 2, 6, 7, 8]), vec![2, 3]);
+        assert_eq!(kept_per_row(&[3, 2, 4], &[3, 4]), vec![2]);
+        assert_eq!(kept_per_row(&[3, 2, 4], &[]), Vec::<usize>::new());
+    }
 
     #[test]
     fn a_moved_box_gives_the_rows_of_its_corners() {

@@ -25,18 +25,17 @@ fn status_kib(key: &str) -> Option<u64> {
 
 #[cfg(test)]
 mod tests {
+    /// One test: the process's peak is shared, so a reset in a test running beside this one
+    /// could put the peak below a current size read just before it.
     #[test]
-    fn reads_a_plausible_value_on_linux() {
-        if cfg!(target_os = "linux") {
-            let b = super::peak_rss_bytes().unwrap();
-            assert!(b > 1 << 20 && b < 1 << 40);
-            assert!(super::current_rss_bytes().unwrap() <= b);
+    fn reads_plausible_values_and_a_reset_peak_sees_a_later_allocation() {
+        if !cfg!(target_os = "linux") {
+            return;
         }
-    }
-
-    #[test]
-    fn a_reset_peak_sees_a_later_allocation() {
-        if !cfg!(target_os = "linux") || !super::reset_peak_rss() {
+        let b = super::peak_rss_bytes().unwrap();
+        assert!(b > 1 << 20 && b < 1 << 40);
+        assert!(super::current_rss_bytes().unwrap() <= super::peak_rss_bytes().unwrap());
+        if !super::reset_peak_rss() {
             return;
         }
         let before = super::current_rss_bytes().unwrap();

@@ -563,23 +563,30 @@ pub fn reconstruct(
     progress(&Progress::Stage("fusion"));
     let t0 = Instant::now();
     let voxel = fusion::voxel_size(&req.settings.fusion, &inferred.outcomes, &mut notes);
-    let fused = match stage_fuse::fused_bands(req, &fp, &inferred.outcomes, &aligned.final_, voxel)?
-    {
-        Some(bands) => {
-            notes.extend(bands.notes);
-            bands.fused
-        }
-        None => fusion::fuse_run(
-            req,
-            &inferred.outcomes,
-            &store,
-            &aligned.final_,
-            voxel,
-            &mut notes,
-        )?,
-    };
+    let (fused, band_files) =
+        match stage_fuse::fused_bands(req, &fp, &inferred.outcomes, &aligned.final_, voxel)? {
+            Some(bands) => {
+                notes.extend(bands.notes);
+                (bands.fused, Some(bands.files))
+            }
+            None => (
+                fusion::fuse_run(
+                    req,
+                    &inferred.outcomes,
+                    &store,
+                    &aligned.final_,
+                    voxel,
+                    &mut notes,
+                )?,
+                None,
+            ),
+        };
     let n_fused_in = fused.n_input;
-    let cloud = fusion::cap_points(req, fused.cloud, &mut notes);
+    // A capped cloud is no longer the bands' clouds one after the other.
+    let (cloud, rows, band_files) = match fusion::cap_points(req, &fused, &mut notes) {
+        Some((cloud, rows)) => (cloud, rows, None),
+        None => (fused.cloud, fused.rows, band_files),
+    };
     timings.fusion = t0.elapsed().as_secs_f64();
 
     progress(&Progress::Stage("export"));
@@ -594,7 +601,11 @@ pub fn reconstruct(
         &inferred.outcomes,
         &store,
         &aligned.final_,
-        &cloud,
+        &outputs::FusedCloud {
+            cloud: &cloud,
+            rows: &rows,
+            bands: band_files.as_ref(),
+        },
         &heights,
         &mut notes,
     )?;

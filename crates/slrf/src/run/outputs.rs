@@ -3,16 +3,21 @@
 //! `plan.json`; then the maps.
 
 use super::infer::{ChunkOutcome, ChunkStatus};
+use super::stage_fuse::BandFiles;
 use super::store::ChunkStore;
 use super::RunRequest;
 use crate::error::SlrfError;
 use crate::maps::heights::{las_wkt, Heights};
 use geoff3d_core::rng::{choose_sorted, rng_for, Stage};
+use geoff3d_core::utm::UtmZone;
+use geoff3d_core::Geodetic;
 use geoff3d_core::{Pinhole, Se3, Sim3};
 use geoff3d_io::cameras_json::{write_cameras_json, CameraRecord, CamerasJson};
 use geoff3d_io::colmap::{write_colmap_text, ColmapCamera, ColmapImage, ColmapModel, ColmapPoint};
-use geoff3d_io::ply::{write_ply, CoordPrecision, PointCloud};
+use geoff3d_io::laz_parts::{write_laz, write_laz_from_parts};
+use geoff3d_io::ply::{write_ply, write_ply_from_parts, CoordPrecision, PointCloud};
 use serde::{Deserialize, Serialize};
+use std::path::Path;
 
 /// What was written.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -34,6 +39,10 @@ pub struct Written {
     /// `orthophoto.tif`, when written.
     #[serde(default)]
     pub ortho: Option<crate::maps::OrthoReport>,
+    /// The points of each tile row of `points.ply`, in order: the runs the cloud was converted
+    /// to UTM in (and `points.laz` coded in), so that `geoff3d export` converts it as the run did.
+    #[serde(default)]
+    pub point_rows: Vec<usize>,
 }
 
 /// The points at `keep` (sorted indices) with their attributes.
@@ -135,34 +144,127 @@ fn colmap_model(
     }
 }
 
+/// How a georeferenced run codes `points.laz`: its origin, the origin's UTM zone, and the
+/// LAS offsets (the origin's UTM coordinates to the metre, known before any point is fused,
+/// so each fusion band codes its part alone).
+pub struct LazCoding {
+    pub origin: Geodetic,
+    pub zone: UtmZone,
+    pub offsets: [f64; 3],
+}
+
+impl LazCoding {
+    /// A cloud (local ENU about the origin) in the zone, converted in its rows' batches.
+    pub fn to_utm(&self, cloud: &PointCloud, rows: &[usize]) -> Vec<[f64; 3]> {
+        geoff3d_io::las::enu_to_utm(&cloud.points, self.origin, self.zone, rows)
+    }
+}
+
+/// The coding of `points.laz` for a georeferenced run; `None` for a local one.
+pub fn laz_coding(req: &RunRequest) -> Option<LazCoding> {
+    let origin = req.scene.frame.origin()?;
+    let zone = UtmZone::for_position(origin.lat, origin.lon);
+    Some(LazCoding {
+        origin,
+        zone,
+        offsets: geoff3d_io::laz_parts::offsets_at(origin, zone),
+    })
+}
+
+/// The run's fused cloud, as the point files are written from it.
+pub struct FusedCloud<'a> {
+    pub cloud: &'a PointCloud,
+    /// The points of each tile row holding any, in order (`Fused::rows`).
+    pub rows: &'a [usize],
+    /// The fusion bands' files, when the cloud is theirs one after the other (no cap).
+    pub bands: Option<&'a BandFiles>,
+}
+
+/// `points.laz` of a georeferenced run, put together from the bands' parts when each has
+/// one coded as this run codes it, else coded here: the same bytes. Returns the cloud in UTM.
+fn write_points_laz(
+    path: &Path,
+    fused: &FusedCloud,
+    coding: &LazCoding,
+    heights: &Heights,
+    notes: &mut Vec<String>,
+) -> Result<Vec<[f64; 3]>, geoff3d_io::IoError> {
+    let utm = coding.to_utm(fused.cloud, fused.rows);
+    let wkt = las_wkt(coding.zone, heights.vertical);
+    let parts = fused.bands.and_then(|b| b.laz.as_ref()).filter(|parts| {
+        let points: u64 = parts.iter().map(|(_, p)| p.points()).sum();
+        points == fused.cloud.len() as u64 && parts.iter().all(|(_, p)| p.offsets == coding.offsets)
+    });
+    if let Some(parts) = parts {
+        match write_laz_from_parts(path, parts, &wkt) {
+            Ok(()) => {
+                notes.push(format!(
+                    "points.laz put together from the {} fusion bands' parts",
+                    parts.len()
+                ));
+                return Ok(utm);
+            }
+            // A part changed or lost since its band was fused: the cloud is here, so the
+            // file is coded from it (the same bytes) and the reason kept.
+            Err(e) => notes.push(format!(
+                "points.laz coded here, its bands' parts could not be put together: {e}"
+            )),
+        }
+    }
+    let colors = fused.cloud.colors.as_deref();
+    write_laz(path, &utm, colors, coding.offsets, fused.rows, &wkt)?;
+    Ok(utm)
+}
+
+/// `points.ply`: the bands' clouds one after the other when the run has them, else written
+/// from the cloud (the same bytes). Returns a note on how it was written.
+fn write_points_ply(
+    path: &Path,
+    fused: &FusedCloud,
+) -> Result<Option<String>, geoff3d_io::IoError> {
+    let mut note = None;
+    if let Some(b) = fused.bands {
+        match write_ply_from_parts(path, &b.ply) {
+            Ok(_) => {
+                return Ok(Some(format!(
+                    "points.ply put together from the {} fusion bands' clouds",
+                    b.ply.len()
+                )))
+            }
+            Err(e) => {
+                note = Some(format!(
+                    "points.ply written here, its bands' clouds could not be put together: {e}"
+                ))
+            }
+        }
+    }
+    write_ply(path, fused.cloud, CoordPrecision::Float)?;
+    Ok(note)
+}
+
 pub fn write_outputs(
     req: &RunRequest,
     outcomes: &[ChunkOutcome],
     store: &ChunkStore,
     transforms: &[Sim3],
-    cloud: &PointCloud,
+    fused: &FusedCloud,
     heights: &Heights,
     notes: &mut Vec<String>,
 ) -> Result<Exported, SlrfError> {
     let out = req.out;
+    let cloud = fused.cloud;
     let mut files = Vec::new();
     // The PLY (mostly encoding and disk bandwidth) is written on its own thread while the
     // LAZ is compressed here; both only read the cloud.
     // The UTM coordinates are kept for the DSM, which grids the same points.
-    let mut utm = None;
+    let coding = laz_coding(req);
+    let mut laz_notes = Vec::new();
     let (ply, laz) = std::thread::scope(|scope| {
-        let ply = scope.spawn(|| write_ply(&out.join("points.ply"), cloud, CoordPrecision::Float));
-        let laz = match req.scene.frame.origin() {
-            Some(origin) if !cloud.is_empty() => {
+        let ply = scope.spawn(|| write_points_ply(&out.join("points.ply"), fused));
+        let laz = match &coding {
+            Some(coding) if !cloud.is_empty() => {
                 let path = out.join("points.laz");
-                geoff3d_io::las::cloud_to_utm(&path, cloud, origin).and_then(|(zone, points)| {
-                    let colors = cloud.colors.as_deref();
-                    let wkt = las_wkt(zone, heights.vertical);
-                    let written =
-                        geoff3d_io::las::write_las_utm_points(&path, &points, colors, &wkt);
-                    utm = Some(points);
-                    written.map(|()| Some(zone))
-                })
+                write_points_laz(&path, fused, coding, heights, &mut laz_notes).map(Some)
             }
             _ => Ok(None),
         };
@@ -171,16 +273,18 @@ pub fn write_outputs(
             laz,
         )
     });
-    ply?;
+    notes.extend(ply?);
     files.push("points.ply".to_string());
+    let utm = laz?;
+    notes.extend(laz_notes);
     let mut laz_epsg = None;
-    match (req.scene.frame.origin(), laz?) {
-        (_, Some(zone)) => {
-            laz_epsg = Some(zone.epsg());
+    match (&coding, &utm) {
+        (Some(c), Some(_)) => {
+            laz_epsg = Some(c.zone.epsg());
             files.push("points.laz".into());
         }
         (Some(_), None) => notes.push("points.laz not written: the fused cloud is empty".into()),
-        (None, None) => notes
+        (None, _) => notes
             .push("points.laz not written: the scene frame is local (no geodetic origin)".into()),
     }
     let cams = final_cameras(req, outcomes, store, transforms)?;
@@ -224,6 +328,7 @@ pub fn write_outputs(
         copc: None,
         dsm: None,
         ortho: None,
+        point_rows: fused.rows.to_vec(),
     };
     Ok(Exported {
         written,

@@ -13,6 +13,7 @@ use crate::error::SlrfError;
 use crate::fuse::tiles::concat;
 use geoff3d_core::Sim3;
 use geoff3d_io::atomic::write_atomic;
+use geoff3d_io::laz_parts::{compress_part, LazPart};
 use geoff3d_io::ply::{read_ply, write_ply, CoordPrecision};
 use geoff3d_io::run_alignment::read_run_alignment;
 use serde::{Deserialize, Serialize};
@@ -30,6 +31,11 @@ struct BandRecord {
     points: usize,
     input_points: u64,
     missing_images: usize,
+    /// The points of each tile row holding any (`Fused::rows`).
+    rows: Vec<usize>,
+    /// The band's part of `points.laz` (`band_NNNNN.lazpart`), when the scene is
+    /// georeferenced and the part could be coded.
+    laz: Option<LazPart>,
 }
 
 fn fused_dir(out: &Path) -> PathBuf {
@@ -38,6 +44,10 @@ fn fused_dir(out: &Path) -> PathBuf {
 
 fn band_cloud_path(out: &Path, b: usize) -> PathBuf {
     fused_dir(out).join(format!("band_{b:05}.ply"))
+}
+
+fn band_laz_path(out: &Path, b: usize) -> PathBuf {
+    fused_dir(out).join(format!("band_{b:05}.lazpart"))
 }
 
 fn band_record_path(out: &Path, b: usize) -> PathBuf {
@@ -148,6 +158,7 @@ pub fn fuse(req: &RunRequest, b: usize) -> Result<BandTask, SlrfError> {
     }
     let store = ChunkStore::new(chunks_dir);
     let (fused, missing) = fuse_band(req, band, plan.voxel, &store, &transforms)?;
+    let laz = band_laz_part(req, b, &fused)?;
     let path = band_cloud_path(req.out, b);
     // Fused positions are f32 (the voxel cells), so 32-bit floats hold them exactly.
     write_ply(&path, &fused.cloud, CoordPrecision::Float)?;
@@ -160,6 +171,8 @@ pub fn fuse(req: &RunRequest, b: usize) -> Result<BandTask, SlrfError> {
             points: fused.cloud.len(),
             input_points: fused.n_input,
             missing_images: missing,
+            rows: fused.rows,
+            laz,
         },
     )?;
     Ok(BandTask::Fused {
@@ -168,10 +181,36 @@ pub fn fuse(req: &RunRequest, b: usize) -> Result<BandTask, SlrfError> {
     })
 }
 
+/// Codes band `b`'s points as its part of `points.laz` and writes it; `None` (the finish
+/// codes them) for a local scene or points the file cannot hold.
+fn band_laz_part(req: &RunRequest, b: usize, fused: &Fused) -> Result<Option<LazPart>, SlrfError> {
+    let Some(coding) = super::outputs::laz_coding(req) else {
+        return Ok(None);
+    };
+    let path = band_laz_path(req.out, b);
+    let utm = coding.to_utm(&fused.cloud, &fused.rows);
+    let colors = fused.cloud.colors.as_deref();
+    let Ok((part, bytes)) = compress_part(&path, &utm, colors, coding.offsets, &fused.rows) else {
+        // The finish codes the whole cloud and reports what is wrong with it.
+        return Ok(None);
+    };
+    write_atomic(&path, &bytes)?;
+    Ok(Some(part))
+}
+
 /// The bands' fusion, read back.
 pub struct FusedBands {
     pub fused: Fused,
     pub notes: Vec<String>,
+    pub files: BandFiles,
+}
+
+/// The bands' files the run's point files are put together from.
+pub struct BandFiles {
+    /// Each band's cloud, in order.
+    pub ply: Vec<PathBuf>,
+    /// Each band's part of `points.laz`, in order, when every band has one.
+    pub laz: Option<Vec<(PathBuf, LazPart)>>,
 }
 
 /// The run's cloud from its fused bands, when every band is there for exactly these chunks,
@@ -222,11 +261,26 @@ pub fn fused_bands(
         records.len()
     )];
     super::fusion::note_missing_images(records.iter().map(|r| r.missing_images).sum(), &mut notes);
+    let laz = records
+        .iter()
+        .enumerate()
+        .map(|(b, r)| Some((band_laz_path(req.out, b), r.laz.clone()?)))
+        .collect();
     Ok(Some(FusedBands {
         fused: Fused {
             cloud: concat(clouds),
             n_input: records.iter().map(|r| r.input_points).sum(),
+            rows: records
+                .iter()
+                .flat_map(|r| r.rows.iter().copied())
+                .collect(),
         },
         notes,
+        files: BandFiles {
+            ply: (0..records.len())
+                .map(|b| band_cloud_path(req.out, b))
+                .collect(),
+            laz,
+        },
     }))
 }
