@@ -139,9 +139,6 @@ fn bench_plan(sizes: &[usize], repeat: usize, max_views: usize) -> Result<()> {
     Ok(())
 }
 
-/// The critical path of a staged run: the levels run one after the other, a level of n chunks
-/// on G GPUs takes ceil(n / G) chunk times; then the B fusion bands of equal share, ceil(B / G)
-/// at a time; then the rest of the finish on one machine.
 /// Seconds per 1,000 views of the work after the chunks: on one machine (`finish`), and
 /// summed over the fusion band tasks and the orthophoto part tasks.
 struct TaskWork {
@@ -150,6 +147,10 @@ struct TaskWork {
     ortho: f64,
 }
 
+/// The critical path of a staged run: the levels run one after the other, a level of n chunks
+/// on G GPUs takes ceil(n / G) chunk times; then the B fusion bands of equal share, ceil(B / G)
+/// at a time, and the orthophoto's parts (as many) the same way; then the rest of the finish
+/// on one machine.
 fn bench_distributed(
     sizes: &[usize],
     gpus: &[usize],

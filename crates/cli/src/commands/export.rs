@@ -6,7 +6,9 @@ use anyhow::{bail, Context, Result};
 use clap::{Args, Subcommand};
 use geoff3d_io::ply::PointCloud;
 use geoff3d_slrf::maps::copc::{write_point_copc, CopcReport};
-use geoff3d_slrf::maps::from_run::{named_cameras, read_dsm, read_georeferenced_cameras};
+use geoff3d_slrf::maps::from_run::{
+    named_cameras, read_dsm, read_georeferenced_cameras, read_run_report, write_run_report,
+};
 use geoff3d_slrf::maps::heights::HeightsReport;
 use geoff3d_slrf::maps::{
     write_dsm, write_orthophoto_from_scene, DsmReport, Heights, MapInputs, MapSettings,
@@ -223,12 +225,12 @@ fn run_cloud_utm(
 /// Make RUN_DIR/points.copc.laz from the run's fused cloud and record it in report.json.
 pub fn export_copc(dir: &Path) -> Result<CopcReport> {
     let (_, origin) = read_georeferenced_cameras(dir, "COPC")?;
-    let (mut report, report_path) = read_report(dir)?;
+    let mut report = read_run_report(dir)?;
     let (cloud, utm) = run_cloud_utm(dir, &report, origin)?;
     let copc = write_point_copc(dir, &cloud, Some(&utm), origin, &run_heights(&report))?;
     report["outputs"]["copc"] = serde_json::to_value(&copc)?;
     record_file(&mut report, &copc.file);
-    write_report(&report_path, &report)?;
+    write_run_report(dir, &report)?;
     Ok(copc)
 }
 
@@ -254,7 +256,8 @@ pub fn describe_ortho(dir: &Path, r: &OrthoReport) -> String {
 /// Make RUN_DIR/orthophoto.tif on RUN_DIR/dsm.tif and record it in report.json.
 pub fn export_ortho(args: &OrthoArgs) -> Result<OrthoReport> {
     let dir = &args.run_dir;
-    let (mut report, report_path) = read_report(dir)?;
+    let mut report = read_run_report(dir)?;
+    let report_path = dir.join("report.json");
     let (cams, origin) = read_georeferenced_cameras(dir, "an orthophoto")?;
     let dsm = read_dsm(dir, &report)?;
     let scene_path = match &args.scene {
@@ -285,18 +288,8 @@ pub fn export_ortho(args: &OrthoArgs) -> Result<OrthoReport> {
     };
     report["outputs"]["ortho"] = serde_json::to_value(&ortho)?;
     record_file(&mut report, "orthophoto.tif");
-    write_report(&report_path, &report)?;
+    write_run_report(dir, &report)?;
     Ok(ortho)
-}
-
-fn read_report(dir: &Path) -> Result<(serde_json::Value, PathBuf)> {
-    let report_path = dir.join("report.json");
-    let report: serde_json::Value = serde_json::from_str(
-        &std::fs::read_to_string(&report_path)
-            .with_context(|| format!("{}: not a finished run", report_path.display()))?,
-    )
-    .with_context(|| format!("{}: not JSON", report_path.display()))?;
-    Ok((report, report_path))
 }
 
 fn record_file(report: &mut serde_json::Value, file: &str) {
@@ -305,12 +298,6 @@ fn record_file(report: &mut serde_json::Value, file: &str) {
             files.push(file.into());
         }
     }
-}
-
-fn write_report(path: &Path, report: &serde_json::Value) -> Result<()> {
-    let text = serde_json::to_string_pretty(report)? + "\n";
-    geoff3d_io::atomic::write_atomic(path, text.as_bytes())?;
-    Ok(())
 }
 
 /// One line on a written DSM.
@@ -336,7 +323,8 @@ pub fn describe(dir: &Path, r: &DsmReport) -> String {
 /// Make RUN_DIR/dsm.tif from the run's outputs and record it in report.json.
 pub fn export_dsm(dir: &Path, settings: &MapSettings) -> Result<DsmReport> {
     let (cams, origin) = read_georeferenced_cameras(dir, "a map")?;
-    let (mut report, report_path) = read_report(dir)?;
+    let mut report = read_run_report(dir)?;
+    let report_path = dir.join("report.json");
     let voxel = report["voxel_m"].as_f64().with_context(|| {
         format!(
             "{}: no voxel_m (not a geoff3d run report)",
@@ -361,6 +349,6 @@ pub fn export_dsm(dir: &Path, settings: &MapSettings) -> Result<DsmReport> {
     let dsm = write_dsm(dir, inputs, settings)?.report;
     report["outputs"]["dsm"] = serde_json::to_value(&dsm)?;
     record_file(&mut report, "dsm.tif");
-    write_report(&report_path, &report)?;
+    write_run_report(dir, &report)?;
     Ok(dsm)
 }

@@ -22,6 +22,15 @@ pub fn read_run_report(dir: &Path) -> Result<serde_json::Value, SlrfError> {
         .map_err(|e| SlrfError::Run(format!("{}: not JSON ({e})", path.display())))
 }
 
+/// Writes `report` as the run's `report.json` (atomic).
+pub fn write_run_report(dir: &Path, report: &serde_json::Value) -> Result<(), SlrfError> {
+    let text = serde_json::to_string_pretty(report).expect("a JSON value serialises") + "\n";
+    Ok(geoff3d_io::atomic::write_atomic(
+        &dir.join("report.json"),
+        text.as_bytes(),
+    )?)
+}
+
 /// The run's `dsm.tif` with its record in `report`.
 pub fn read_dsm(dir: &Path, report: &serde_json::Value) -> Result<DsmMap, SlrfError> {
     let path = dir.join("dsm.tif");

@@ -9,7 +9,9 @@
 
 use super::RunRequest;
 use crate::error::SlrfError;
-use crate::maps::from_run::{named_cameras, read_dsm, read_georeferenced_cameras, read_run_report};
+use crate::maps::from_run::{
+    named_cameras, read_dsm, read_georeferenced_cameras, read_run_report, write_run_report,
+};
 use crate::maps::ortho::OrthoPart;
 use crate::maps::{
     colour_ortho_rows, ortho_cameras, ortho_outcome, ortho_task_rows, scene_images,
@@ -302,8 +304,9 @@ fn record_in_report(
     report["outputs"]["ortho"] = serde_json::to_value(ortho).expect("serialises");
     if let (Some(o), Some(files)) = (ortho, report["outputs"]["files"].as_array_mut()) {
         if !files.iter().any(|f| f == &o.file) {
-            // Before report.html, which the finish lists last.
-            let at = files.len().saturating_sub(1);
+            // Before report.html, as the finish lists the maps.
+            let html = crate::report_html::REPORT_HTML;
+            let at = files.iter().position(|f| f == html).unwrap_or(files.len());
             files.insert(at, o.file.clone().into());
         }
     }
@@ -313,8 +316,7 @@ fn record_in_report(
         all.extend(notes.iter().map(|n| n.clone().into()));
     }
     report["timings_s"]["orthophoto"] = seconds.into();
-    let text = serde_json::to_string_pretty(&report).expect("serialises") + "\n";
-    write_atomic(&req.out.join("report.json"), text.as_bytes())?;
+    write_run_report(req.out, &report)?;
     crate::report_html::write_report_html(req.out, Some(req.scene))?;
     Ok(())
 }
