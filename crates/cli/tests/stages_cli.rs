@@ -3,7 +3,8 @@
 //! a level run in; a chunk waits for its dependencies, a chunk run twice is kept, a chunk
 //! predicted again writes the same artifact, and `finish` refuses an unfinished run. Fused as
 //! band tasks (`run align`, `run fuse`, in any order), the outputs are the same bytes again; with
-//! the orthophoto coloured in part tasks (`run finish --ortho-bands`, `run ortho`) too.
+//! the COPC file coded in part tasks (`run copc`) and the orthophoto coloured in part tasks
+//! (`run finish --ortho-bands`, `run ortho`) too.
 
 mod common;
 
@@ -166,6 +167,32 @@ fn staged_run_is_byte_identical_to_one_process() {
     // The finish took the alignment `run align` computed.
     assert!(
         report.contains("alignment taken from chunks/aligned.json"),
+        "{report}"
+    );
+    // points.copc.laz in part tasks, one per band, in reverse order: put together by the
+    // finish, the same bytes; a part lost: the finish writes the file itself and says why.
+    let fail = run_stage("copc", &staged, &[n.to_string()]);
+    assert!(String::from_utf8_lossy(&fail.stderr).contains("parts 0 to"));
+    for k in (0..n).rev() {
+        let out = ok(&run_stage("copc", &staged, &[k.to_string()]));
+        assert!(out.contains("columns coded"), "{out}");
+    }
+    let again = ok(&run_stage("copc", &staged, &["0"]));
+    assert!(again.contains("kept"), "{again}");
+    ok(&run_stage("finish", &staged, NO_ARGS));
+    same_outputs(&whole, &staged);
+    let report = std::fs::read_to_string(staged.join("report.json")).unwrap();
+    assert!(
+        report.contains(&format!("points.copc.laz put together from its {n} parts")),
+        "{report}"
+    );
+    std::fs::remove_file(staged.join("fused/copc_00001.part")).unwrap();
+    ok(&run_stage("finish", &staged, NO_ARGS));
+    same_outputs(&whole, &staged);
+    let report = std::fs::read_to_string(staged.join("report.json")).unwrap();
+    assert!(
+        report.contains("points.copc.laz coded here, its parts could not be put together")
+            && report.contains("copc_00001.part"),
         "{report}"
     );
     // A band's part lost: the finish codes points.laz itself, the same bytes, and says why.

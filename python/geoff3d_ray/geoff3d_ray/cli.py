@@ -14,7 +14,9 @@ def main(argv=None):
     parser = argparse.ArgumentParser(
         prog="geoff3d-ray",
         description="Reconstruct SCENE into RUN on a Ray cluster: one task per chunk, following "
-        "RUN/dag.json, then one per fusion band, then one per part of the orthophoto. RUN must be on a filesystem every node sees at the same path. Other "
+        "RUN/dag.json, then one per fusion band, one per part of the COPC file (as many as "
+        "bands), then one per part of the orthophoto. RUN must be on a filesystem every node "
+        "sees at the same path. Other "
         "flags are passed to `geoff3d run prepare` (any flag of `geoff3d reconstruct`).",
     )
     parser.add_argument("scene")
@@ -22,14 +24,13 @@ def main(argv=None):
     parser.add_argument("--address", default="auto", help="Ray cluster address (default: auto)")
     parser.add_argument("--num-cpus", type=float, default=1, help="CPUs per chunk task")
     parser.add_argument("--num-gpus", type=float, default=0, help="GPUs per chunk task")
-    parser.add_argument(
-        "--max-retries", type=int, default=3, help="retries of a failed chunk or band task"
-    )
+    parser.add_argument("--max-retries", type=int, default=3, help="retries of a failed task")
     parser.add_argument(
         "--fusion-bands",
         type=int,
         default=None,
-        help="bands of tile rows the fusion is cut into, one task each (default: one per 16 chunks)",
+        help="bands of tile rows the fusion is cut into, one task each, and as many COPC parts "
+        "(default: one band per 16 chunks)",
     )
     parser.add_argument(
         "--ortho-bands",

@@ -3,9 +3,11 @@
 Every chunk is one task that runs `geoff3d run chunk RUN ID` on whichever node Ray picks; a
 task is submitted with the object references of the chunks it depends on, so Ray starts it only
 when they are done. Then the driver aligns the chunks (`geoff3d run align`), every band of tile
-rows of the fusion grid is one task (`geoff3d run fuse RUN BAND`), the driver finishes
-(exports) with the bands' clouds but leaves the orthophoto to tasks, one per part of its rows
-(`geoff3d run ortho RUN PART`), and puts the parts together (`geoff3d run ortho RUN`). The run directory must be on a filesystem every node sees at the same path
+rows of the fusion grid is one task (`geoff3d run fuse RUN BAND`), every part of the COPC
+file's octree is one task (`geoff3d run copc RUN PART`), the driver finishes (exports) with
+the bands' clouds and the COPC parts but leaves the orthophoto to tasks, one per part of its
+rows (`geoff3d run ortho RUN PART`), and puts the parts together (`geoff3d run ortho RUN`).
+The run directory must be on a filesystem every node sees at the same path
 (NFS, a cluster filesystem, or one machine). A task that fails (the command fails, or its node
 dies) is retried by Ray; `geoff3d run chunk` keeps a chunk already written, so a retry after a
 lost result costs nothing and writes nothing twice.
@@ -69,8 +71,8 @@ def run_on_ray(
     ortho_bands=None,
     log=print,
 ):
-    """Prepare; the chunks as Ray tasks; align; the fusion bands as Ray tasks; finish; the
-    orthophoto's parts as Ray tasks; put them together. Returns the output of the finish and
+    """Prepare; the chunks as Ray tasks; align; the fusion bands as Ray tasks; the COPC
+    file's parts as Ray tasks; finish; the orthophoto's parts as Ray tasks; put them together. Returns the output of the finish and
     of the assembly."""
     binary = geoff3d_binary()
     run_dir = os.path.abspath(run_dir)
@@ -104,6 +106,11 @@ def run_on_ray(
     band_refs = [band_task.remote("fuse", run_dir, b) for b in range(len(bands))]
     log(f"[fusion] {len(band_refs)} bands of tile rows on Ray")
     _wait_all("fusion", band_refs, log)
+    # points.copc.laz in parts (one per band, each from the bands' points near its columns of
+    # the octree); the finish puts them together.
+    copc_refs = [band_task.remote("copc", run_dir, k) for k in range(len(bands))]
+    log(f"[copc] {len(copc_refs)} parts of the octree on Ray")
+    _wait_all("copc", copc_refs, log)
     # The orthophoto's parts are tasks too (CPU work, like the bands): the finish cuts them
     # when the run has an orthophoto, and the driver puts them together.
     parts_wanted = ortho_bands or len(bands)

@@ -1,7 +1,7 @@
 """A local Ray cluster (a head and two worker nodes on this machine) reconstructs a simulated
 block with the simulated predictor; the outputs are byte-identical to `geoff3d reconstruct
 --propagation-order level` on the same scene, also when a worker node is killed in the middle
-of the run. The chunks, the fusion bands and the orthophoto's parts are Ray tasks. Run from
+of the run. The chunks, the fusion bands, the COPC parts and the orthophoto's parts are Ray tasks. Run from
 the repository root:
 
     target/ray-venv/bin/pip install -e python/geoff3d_ray
@@ -44,7 +44,8 @@ def same_outputs(a, b):
 
 
 def fusion_bands_used(run_dir):
-    """How many fusion bands the finish read (its report says so), failing if it fused alone."""
+    """How many fusion bands the finish read (its report says so), failing if it fused alone
+    or wrote a point file from the cloud instead of putting it together from the tasks'."""
     with open(os.path.join(run_dir, "report.json")) as f:
         notes = json.load(f)["notes"]
     used = [n for n in notes if n.startswith("fused in ")]
@@ -53,6 +54,8 @@ def fusion_bands_used(run_dir):
     for f, what in [("points.laz", "parts"), ("points.ply", "clouds")]:
         note = f"{f} put together from the {bands} fusion bands' {what}"
         assert note in notes, f"{f} was not put together from the bands: {notes}"
+    note = f"points.copc.laz put together from its {bands} parts (`geoff3d run copc`)"
+    assert note in notes, f"points.copc.laz was not put together from its parts: {notes}"
     return bands
 
 
@@ -116,8 +119,9 @@ def main():
             bands = fusion_bands_used(on_ray)
             parts = ortho_parts_from_tasks(on_ray)
             print(
-                f"ray, 2 workers, fusion in {bands} band tasks, the orthophoto in {parts} part "
-                f"tasks: byte-identical ({t_ray:.1f} s; one process {t_whole:.1f} s)"
+                f"ray, 2 workers, fusion and the COPC file in {bands} band and part tasks, the "
+                f"orthophoto in {parts} part tasks: byte-identical ({t_ray:.1f} s; one process "
+                f"{t_whole:.1f} s)"
             )
 
             killed = os.path.join(tmp, "killed")

@@ -53,6 +53,10 @@ pub enum BenchCommand {
         /// of every part; measured on a staged run): as many parts as bands, spread the same way.
         #[arg(long, default_value_t = 0.0)]
         ortho_seconds_per_1000_views: f64,
+        /// Seconds per 1,000 views of the COPC file's part tasks, summed (`run copc RUN PART`
+        /// of every part; measured on a staged run): as many parts as bands, spread the same way.
+        #[arg(long, default_value_t = 0.0)]
+        copc_seconds_per_1000_views: f64,
         /// Most views per chunk.
         #[arg(long, default_value_t = 30)]
         max_views: usize,
@@ -92,6 +96,7 @@ pub fn run(cmd: BenchCommand) -> Result<()> {
             finish_seconds_per_1000_views,
             band_seconds_per_1000_views,
             ortho_seconds_per_1000_views,
+            copc_seconds_per_1000_views,
             max_views,
         } => bench_distributed(
             &views,
@@ -101,6 +106,7 @@ pub fn run(cmd: BenchCommand) -> Result<()> {
                 finish: finish_seconds_per_1000_views,
                 bands: band_seconds_per_1000_views,
                 ortho: ortho_seconds_per_1000_views,
+                copc: copc_seconds_per_1000_views,
             },
             max_views,
         ),
@@ -140,17 +146,18 @@ fn bench_plan(sizes: &[usize], repeat: usize, max_views: usize) -> Result<()> {
 }
 
 /// Seconds per 1,000 views of the work after the chunks: on one machine (`finish`), and
-/// summed over the fusion band tasks and the orthophoto part tasks.
+/// summed over the fusion band tasks, the COPC part tasks and the orthophoto part tasks.
 struct TaskWork {
     finish: f64,
     bands: f64,
     ortho: f64,
+    copc: f64,
 }
 
 /// The critical path of a staged run: the levels run one after the other, a level of n chunks
 /// on G GPUs takes ceil(n / G) chunk times; then the B fusion bands of equal share, ceil(B / G)
-/// at a time, and the orthophoto's parts (as many) the same way; then the rest of the finish
-/// on one machine.
+/// at a time, the COPC file's parts and the orthophoto's parts (as many each) the same way;
+/// then the rest of the finish on one machine.
 fn bench_distributed(
     sizes: &[usize],
     gpus: &[usize],
@@ -162,15 +169,17 @@ fn bench_distributed(
         finish: finish_per_1000,
         bands: bands_per_1000,
         ortho: ortho_per_1000,
+        copc: copc_per_1000,
     } = work;
     if !(chunk_seconds > 0.0
         && finish_per_1000 >= 0.0
         && bands_per_1000 >= 0.0
-        && ortho_per_1000 >= 0.0)
+        && ortho_per_1000 >= 0.0
+        && copc_per_1000 >= 0.0)
         || gpus.contains(&0)
     {
         anyhow::bail!(
-            "--chunk-seconds must be positive, the finish, band and orthophoto times not \
+            "--chunk-seconds must be positive, the finish, band, COPC and orthophoto times not \
              negative, --gpus at least 1"
         );
     }
@@ -180,20 +189,21 @@ fn bench_distributed(
     };
     println!(
         "Projected wall time of a staged run (SCALE MODEL): {chunk_seconds} s per chunk, \
-         fusion bands {bands_per_1000} s, orthophoto parts {ortho_per_1000} s and the rest of \
-         the finish {finish_per_1000} s per 1,000 views; synthetic lawnmower grids, M = {max_views}"
+         fusion bands {bands_per_1000} s, COPC parts {copc_per_1000} s, orthophoto parts \
+         {ortho_per_1000} s and the rest of the finish {finish_per_1000} s per 1,000 views; \
+         synthetic lawnmower grids, M = {max_views}"
     );
     println!();
     print!(
-        "| views | chunks | levels | widest level | bands | band work (s) | orthophoto part work \
-         (s) | one-machine finish (s) |"
+        "| views | chunks | levels | widest level | bands | band work (s) | COPC part work (s) | \
+         orthophoto part work (s) | one-machine finish (s) |"
     );
     for g in gpus {
         print!(" {g} GPU{} (s) |", if *g == 1 { "" } else { "s" });
     }
     println!();
     println!(
-        "|---:|---:|---:|---:|---:|---:|---:|---:|{}",
+        "|---:|---:|---:|---:|---:|---:|---:|---:|---:|{}",
         "---:|".repeat(gpus.len())
     );
     for &n in sizes {
@@ -206,9 +216,11 @@ fn bench_distributed(
         let finish = finish_per_1000 * n as f64 / 1000.0;
         let band_work = bands_per_1000 * n as f64 / 1000.0;
         let ortho_work = ortho_per_1000 * n as f64 / 1000.0;
+        let copc_work = copc_per_1000 * n as f64 / 1000.0;
         let bands = geoff3d_slrf::run::fusion::default_bands(plan.chunks.len());
         print!(
-            "| {n} | {} | {} | {} | {bands} | {band_work:.0} | {ortho_work:.0} | {finish:.0} |",
+            "| {n} | {} | {} | {} | {bands} | {band_work:.0} | {copc_work:.0} | {ortho_work:.0} \
+             | {finish:.0} |",
             plan.chunks.len(),
             widths.len(),
             widths.iter().max().unwrap_or(&0)
@@ -218,9 +230,10 @@ fn bench_distributed(
                 .iter()
                 .map(|&w| w.div_ceil(g) as f64 * chunk_seconds)
                 .sum();
-            // The bands, then the orthophoto's parts (as many), ceil(B / G) rounds each.
+            // The bands, then the COPC parts and the orthophoto's parts (as many each),
+            // ceil(B / G) rounds each.
             let rounds = bands.div_ceil(g) as f64 / bands as f64;
-            let tasks = (band_work + ortho_work) * rounds;
+            let tasks = (band_work + copc_work + ortho_work) * rounds;
             print!(" {:.0} |", inference + tasks + finish);
         }
         println!();

@@ -1,8 +1,9 @@
-//! `geoff3d run prepare|chunk|align|fuse|finish|ortho`: a reconstruction in stages over one
+//! `geoff3d run prepare|chunk|align|fuse|copc|finish|ortho`: a reconstruction in stages over one
 //! run directory, for executors that spread the chunks over processes or machines (the Ray
 //! executor in `python/geoff3d_ray`). `prepare` loads and plans the scene and writes the task
 //! graph (`dag.json`), `chunk RUN ID…` predicts chunks whose dependencies are done, `align`
-//! aligns them and cuts the fusion into bands, `fuse RUN BAND…` fuses bands, `finish RUN` does
+//! aligns them and cuts the fusion into bands, `fuse RUN BAND…` fuses bands, `copc RUN PART…`
+//! codes parts of `points.copc.laz` from the fused bands, `finish RUN` does
 //! the exports (`--ortho-bands B`: all but the orthophoto, whose parts `ortho RUN PART…`
 //! colours and `ortho RUN` puts together). The outputs are byte-identical to `geoff3d reconstruct
 //! --propagation-order level` with the same flags. Every step is atomic and can be retried.
@@ -15,6 +16,7 @@ use anyhow::{bail, Context, Result};
 use clap::{Args, Parser, Subcommand};
 use geoff3d_slrf::run::levels::PropagationOrder;
 use geoff3d_slrf::run::stage::{self, ChunkTask};
+use geoff3d_slrf::run::stage_copc::{self, CopcTask};
 use geoff3d_slrf::run::stage_fuse::{self, BandTask};
 use geoff3d_slrf::run::stage_ortho::{self, PartTask};
 use geoff3d_slrf::run::OutputMode;
@@ -34,6 +36,10 @@ pub enum RunCommand {
     /// Fuse bands of an aligned run (ids 0 … bands − 1, see RUN/fused/fusion.json); a band
     /// already fused is kept.
     Fuse(FuseArgs),
+    /// Code parts of points.copc.laz from the fused bands (ids 0 … bands − 1: one part per
+    /// fusion band, each a set of columns of the octree); `run finish` puts them together. A
+    /// part already coded for the same bands is kept.
+    Copc(CopcArgs),
     /// Alignment, fusion and exports of a prepared run whose chunks are all done (the bands
     /// `run fuse` made are used when all are there).
     Finish(FinishArgs),
@@ -72,6 +78,15 @@ pub struct FuseArgs {
 }
 
 #[derive(Args, Debug)]
+pub struct CopcArgs {
+    /// Run directory whose bands `geoff3d run fuse` fused.
+    pub run_dir: PathBuf,
+    /// Part ids (0 … bands − 1).
+    #[arg(required = true)]
+    pub parts: Vec<usize>,
+}
+
+#[derive(Args, Debug)]
 pub struct FinishArgs {
     /// Run directory made by `geoff3d run prepare`.
     pub run_dir: PathBuf,
@@ -107,6 +122,7 @@ pub fn run(cmd: RunCommand) -> Result<()> {
         RunCommand::Chunk(a) => chunk(&a.run_dir, &a.ids),
         RunCommand::Align(a) => align(&a.run_dir, a.bands),
         RunCommand::Fuse(a) => fuse(&a.run_dir, &a.bands),
+        RunCommand::Copc(a) => copc(&a.run_dir, &a.parts),
         RunCommand::Finish(a) => finish(&a.run_dir, a.ortho_bands.map(|b| b as usize)),
         RunCommand::Ortho(a) => ortho(&a.run_dir, &a.parts),
     }
@@ -277,6 +293,21 @@ fn fuse(run_dir: &Path, bands: &[usize]) -> Result<()> {
                 println!("band {b}: {points} points fused from {chunks} chunks")
             }
             BandTask::Kept => println!("band {b}: already fused, kept"),
+        }
+    }
+    Ok(())
+}
+
+fn copc(run_dir: &Path, parts: &[usize]) -> Result<()> {
+    let staged = load(run_dir)?;
+    let req = staged.request(run_dir);
+    for &k in parts {
+        match stage_copc::copc_part(&req, k)? {
+            CopcTask::Coded { points, columns } => {
+                println!("COPC part {k}: {points} points in {columns} columns coded")
+            }
+            CopcTask::Kept => println!("COPC part {k}: already coded, kept"),
+            CopcTask::NotWanted(why) => println!("COPC part {k}: nothing to code: {why}"),
         }
     }
     Ok(())

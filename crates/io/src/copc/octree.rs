@@ -18,11 +18,12 @@
 //! The result does not depend on the thread count.
 
 use rayon::prelude::*;
+use std::collections::{HashMap, HashSet};
 
 /// Cells per node edge (the grid that decides which points a node keeps): 128, as the COPC
 /// writers PDAL and Untwine use, so a node of a surface holds up to ~16k points.
 pub const CELLS: u64 = 128;
-const CELL_BITS: u32 = CELLS.trailing_zeros();
+pub(crate) const CELL_BITS: u32 = CELLS.trailing_zeros();
 
 /// Bits per axis of the finest grid: three axes fill a u64 Morton code.
 const AXIS_BITS: u32 = 21;
@@ -86,11 +87,20 @@ pub struct NodeKey {
     pub z: u32,
 }
 
-/// The points of one node, in the order they are stored.
+impl NodeKey {
+    /// The order of nodes in the file: level by level, Morton order within a level (the
+    /// order the sorted points give).
+    pub fn file_order(&self) -> (u32, u64) {
+        let [x, y, z] = [self.x, self.y, self.z].map(u64::from);
+        (self.level, morton([x, y, z]))
+    }
+}
+
+/// The points of one node, in the order they are stored (`P`: how a point is referred to).
 #[derive(Clone, Debug, PartialEq)]
-pub struct Node {
+pub struct Node<P = u32> {
     pub key: NodeKey,
-    pub points: Vec<u32>,
+    pub points: Vec<P>,
 }
 
 /// The deepest level worth making for points stored at `resolution` (the LAS scale): the
@@ -138,8 +148,14 @@ fn morton(c: [u64; 3]) -> u64 {
     (spread(c[0]) << 2) | (spread(c[1]) << 1) | spread(c[2])
 }
 
+/// The Morton code of the finest cell under `p`: its cells and nodes at every level are
+/// prefixes of it.
+pub fn code_of(cube: &Cube, p: &[f64; 3]) -> u64 {
+    morton(cube.finest_cell(p))
+}
+
 /// The node at `level` holding the finest cell `code`.
-fn node_of(code: u64, level: u32) -> NodeKey {
+pub fn node_of(code: u64, level: u32) -> NodeKey {
     let node = code >> (3 * (AXIS_BITS - level));
     NodeKey {
         level,
@@ -149,11 +165,19 @@ fn node_of(code: u64, level: u32) -> NodeKey {
     }
 }
 
-/// A sorted point: its finest cell's Morton code, its index, the level it is placed in.
+/// A point to place: its finest cell's Morton code, its index in the whole cloud (which
+/// decides its rank and breaks ties of equal codes) and where the caller keeps it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Placed {
+    pub code: u64,
+    pub index: u32,
+    pub local: u32,
+}
+
+/// A sorted point and the level it is placed in.
 #[derive(Clone, Copy)]
 struct Sorted {
-    code: u64,
-    index: u32,
+    point: Placed,
     level: u8,
 }
 
@@ -163,14 +187,15 @@ struct Sorted {
 fn place_level(run: &mut [Sorted], level: u32, shift: u32, last: bool) {
     let mut start = 0;
     while start < run.len() {
-        let cell = run[start].code >> shift;
+        let cell = run[start].point.code >> shift;
         let mut end = start;
         let mut best: Option<usize> = None;
-        while end < run.len() && run[end].code >> shift == cell {
+        while end < run.len() && run[end].point.code >> shift == cell {
             if run[end].level == UNPLACED {
                 if last {
                     run[end].level = level as u8;
-                } else if best.is_none_or(|b| rank(run[end].index) < rank(run[b].index)) {
+                } else if best.is_none_or(|b| rank(run[end].point.index) < rank(run[b].point.index))
+                {
                     best = Some(end);
                 }
             }
@@ -191,7 +216,9 @@ fn split_runs(sorted: &mut [Sorted], parts: usize) -> Vec<&mut [Sorted]> {
     let mut rest = sorted;
     while !rest.is_empty() {
         let mut cut = target.min(rest.len());
-        while cut < rest.len() && rest[cut].code >> root_shift == rest[cut - 1].code >> root_shift {
+        while cut < rest.len()
+            && rest[cut].point.code >> root_shift == rest[cut - 1].point.code >> root_shift
+        {
             cut += 1;
         }
         let (head, tail) = rest.split_at_mut(cut);
@@ -206,34 +233,67 @@ fn split_runs(sorted: &mut [Sorted], parts: usize) -> Vec<&mut [Sorted]> {
 /// Empty nodes are left out; every node's parent holds points (a point only descends from a
 /// cell that is taken).
 /// `point(i)` gives point i of `count` (so the caller need not hold them as f64). Small leaves
-/// are then folded into their parents ([`MIN_LEAF_POINTS`]).
+/// are then folded into their parents ([`MIN_LEAF_POINTS`]). (The writer places points
+/// through [`subtrees`]; this is the whole tree at once, for the tests.)
+#[cfg(test)]
 pub fn build(
     count: usize,
     point: impl Fn(usize) -> [f64; 3] + Sync,
     cube: &Cube,
     deepest: u32,
 ) -> Vec<Node> {
-    fold_small_leaves(levels(count, point, cube, deepest))
+    let points: Vec<Placed> = (0..count)
+        .into_par_iter()
+        .map(|i| Placed {
+            code: code_of(cube, &point(i)),
+            index: i as u32,
+            local: i as u32,
+        })
+        .collect();
+    subtrees(points, deepest, 0).nodes
 }
 
-/// The nodes of every level, one point per cell, before any folding.
-fn levels(
-    count: usize,
-    point: impl Fn(usize) -> [f64; 3] + Sync,
-    cube: &Cube,
-    deepest: u32,
-) -> Vec<Node> {
+/// The nodes of the subtrees below `split` (levels `split` and deeper) holding some points,
+/// and those points' parts of the nodes above (levels under `split`), which hold other
+/// subtrees' points too.
+pub struct Subtrees {
+    /// Levels `split` and deeper, small leaves folded, points by `local`, in file order.
+    pub nodes: Vec<Node>,
+    /// Subtree roots (level `split` > 0) that are small leaves: the finish folds them into
+    /// their parents ([`fold_top`]).
+    pub spilled: Vec<Node>,
+    /// Levels under `split`: these points of each node, in the node's order.
+    pub top: Vec<Node<Placed>>,
+}
+
+/// Places `points`, which must be every point of the cloud within some nodes of level
+/// `split` (at most [`CELL_BITS`]: each root cell then lies in one node of that level, and a
+/// point's level depends only on the points of its root cell), and folds what can be folded
+/// without the other subtrees. With `split` 0 and every point, the whole tree.
+pub fn subtrees(points: Vec<Placed>, deepest: u32, split: u32) -> Subtrees {
+    let split = split.min(CELL_BITS);
+    let (nodes, top) = levels(points, deepest, split);
+    let (nodes, spilled) = fold_small_leaves(nodes, split, &HashSet::new());
+    Subtrees {
+        nodes,
+        spilled,
+        top,
+    }
+}
+
+/// The nodes of every level, one point per cell, before any folding: those of levels under
+/// `split` apart, with their points' codes and indices.
+fn levels(points: Vec<Placed>, deepest: u32, split: u32) -> (Vec<Node>, Vec<Node<Placed>>) {
     let deepest = deepest.min(MAX_LEVEL);
-    let mut sorted: Vec<Sorted> = (0..count)
+    let mut sorted: Vec<Sorted> = points
         .into_par_iter()
-        .map(|i| Sorted {
-            code: morton(cube.finest_cell(&point(i))),
-            index: i as u32,
+        .map(|point| Sorted {
+            point,
             level: UNPLACED,
         })
         .collect();
     // Equal codes keep index order, so the order is the same on any number of threads.
-    sorted.par_sort_unstable_by_key(|s| (s.code, s.index));
+    sorted.par_sort_unstable_by_key(|s| (s.point.code, s.point.index));
     let parts = 8 * rayon::current_num_threads();
     for level in 0..=deepest {
         let shift = 3 * (MAX_LEVEL - level);
@@ -244,21 +304,34 @@ fn levels(
     }
     // One pass: each level's nodes come in Morton order, as the sorted points do.
     let mut per_level: Vec<Vec<Node>> = vec![Vec::new(); deepest as usize + 1];
+    let mut top: Vec<Vec<Node<Placed>>> = vec![Vec::new(); split.min(deepest + 1) as usize];
     for s in &sorted {
-        let key = node_of(s.code, u32::from(s.level));
-        let nodes = &mut per_level[usize::from(s.level)];
-        match nodes.last_mut() {
-            Some(node) if node.key == key => node.points.push(s.index),
-            _ => nodes.push(Node {
-                key,
-                points: vec![s.index],
-            }),
+        let level = u32::from(s.level);
+        let key = node_of(s.point.code, level);
+        if level < split {
+            push_point(&mut top[level as usize], key, s.point);
+        } else {
+            push_point(&mut per_level[level as usize], key, s.point.local);
         }
     }
-    per_level.into_iter().flatten().collect()
+    (
+        per_level.into_iter().flatten().collect(),
+        top.into_iter().flatten().collect(),
+    )
 }
 
-fn parent(key: NodeKey) -> NodeKey {
+/// Appends a point to the last node of `nodes`, or to a new node after it.
+fn push_point<P>(nodes: &mut Vec<Node<P>>, key: NodeKey, point: P) {
+    match nodes.last_mut() {
+        Some(node) if node.key == key => node.points.push(point),
+        _ => nodes.push(Node {
+            key,
+            points: vec![point],
+        }),
+    }
+}
+
+pub fn parent(key: NodeKey) -> NodeKey {
     NodeKey {
         level: key.level - 1,
         x: key.x / 2,
@@ -268,21 +341,38 @@ fn parent(key: NodeKey) -> NodeKey {
 }
 
 /// Folds leaves of under [`MIN_LEAF_POINTS`] into their parents, deepest level first (a
-/// parent left a small leaf folds in turn). A parent keeps its own points first, then those
-/// of its folded children in node order.
-fn fold_small_leaves(mut nodes: Vec<Node>) -> Vec<Node> {
-    let index: std::collections::HashMap<NodeKey, usize> =
+/// parent left a small leaf folds in turn), down to the nodes of level `floor` + 1. A parent
+/// keeps its own points first, then those of its folded children in node order. Nodes of level
+/// `floor` > 0 that are small leaves would fold into a parent not among `nodes`: they are
+/// returned apart. `with_children`: nodes that have children kept elsewhere.
+fn fold_small_leaves<P>(
+    mut nodes: Vec<Node<P>>,
+    floor: u32,
+    with_children: &HashSet<NodeKey>,
+) -> (Vec<Node<P>>, Vec<Node<P>>) {
+    let index: HashMap<NodeKey, usize> =
         nodes.iter().enumerate().map(|(i, n)| (n.key, i)).collect();
-    let mut has_children = vec![false; nodes.len()];
+    let mut has_children: Vec<bool> = nodes
+        .iter()
+        .map(|n| with_children.contains(&n.key))
+        .collect();
     let mut folded = vec![false; nodes.len()];
+    let mut spilled = Vec::new();
     let deepest = nodes.last().map_or(0, |n| n.key.level);
-    for level in (1..=deepest).rev() {
+    for level in (floor.max(1)..=deepest).rev() {
         // Nodes are ordered by level, so this level's are one range, in node order.
         let start = nodes.partition_point(|n| n.key.level < level);
         let end = nodes.partition_point(|n| n.key.level <= level);
         for i in start..end {
+            let small = !has_children[i] && nodes[i].points.len() < MIN_LEAF_POINTS;
+            if level == floor {
+                if small {
+                    spilled.push(i);
+                }
+                continue;
+            }
             let p = index[&parent(nodes[i].key)];
-            if !has_children[i] && nodes[i].points.len() < MIN_LEAF_POINTS {
+            if small {
                 let points = std::mem::take(&mut nodes[i].points);
                 nodes[p].points.extend(points);
                 folded[i] = true;
@@ -291,11 +381,45 @@ fn fold_small_leaves(mut nodes: Vec<Node>) -> Vec<Node> {
             }
         }
     }
-    nodes
-        .into_iter()
-        .zip(folded)
-        .filter_map(|(n, f)| (!f).then_some(n))
-        .collect()
+    let mut kept = Vec::with_capacity(nodes.len());
+    let mut apart = Vec::with_capacity(spilled.len());
+    let mut spilled = spilled.into_iter().peekable();
+    for (i, (n, f)) in nodes.into_iter().zip(folded).enumerate() {
+        if spilled.next_if_eq(&i).is_some() {
+            apart.push(n);
+        } else if !f {
+            kept.push(n);
+        }
+    }
+    (kept, apart)
+}
+
+/// The nodes above the subtrees (levels under the split), put together from the subtrees'
+/// parts of them (`top`: one node per key, in any order, its points in the order of the whole
+/// tree),
+/// with the subtree roots that are small leaves (`spilled`) folded into them and small leaves
+/// folded as in [`build`]; `kept_roots`: the subtree roots kept as nodes.
+pub fn fold_top<P>(
+    top: Vec<Node<P>>,
+    mut spilled: Vec<Node<P>>,
+    kept_roots: &[NodeKey],
+) -> Vec<Node<P>> {
+    let mut top = top;
+    top.sort_by_key(|n| n.key.file_order());
+    spilled.sort_by_key(|n| n.key.file_order());
+    let index: HashMap<NodeKey, usize> = top.iter().enumerate().map(|(i, n)| (n.key, i)).collect();
+    for root in spilled {
+        // A node's parent always holds points, so it is among the nodes above.
+        if let Some(&p) = index.get(&parent(root.key)) {
+            top[p].points.extend(root.points);
+        }
+    }
+    let with_children: HashSet<NodeKey> = kept_roots
+        .iter()
+        .filter(|k| k.level > 0)
+        .map(|&k| parent(k))
+        .collect();
+    fold_small_leaves(top, 0, &with_children).0
 }
 
 #[cfg(test)]
@@ -321,6 +445,18 @@ mod tests {
             }
         }
         (lo, hi)
+    }
+
+    /// Every level of the whole cloud, before folding.
+    fn whole_levels(points: &[[f64; 3]], cube: &Cube, deepest: u32) -> Vec<Node> {
+        let placed = (0..points.len())
+            .map(|i| Placed {
+                code: code_of(cube, &points[i]),
+                index: i as u32,
+                local: i as u32,
+            })
+            .collect();
+        levels(placed, deepest, 0).0
     }
 
     /// The cell of `p` at `level` (CELLS · 2^level per axis).
@@ -387,12 +523,7 @@ mod tests {
         let points = grid_points(400, 0.25);
         let (lo, hi) = bounds(&points);
         let cube = Cube::around(lo, hi);
-        let nodes = levels(
-            points.len(),
-            |i| points[i],
-            &cube,
-            deepest_level(&cube, 0.001),
-        );
+        let nodes = whole_levels(&points, &cube, deepest_level(&cube, 0.001));
         let deepest = nodes.last().unwrap().key.level;
         for level in 0..deepest {
             let here: Vec<u32> = nodes
@@ -453,7 +584,7 @@ mod tests {
         let cube = Cube::around([5.0; 3], [5.0; 3]);
         assert_eq!(cube.halfsize, 0.5);
         let deepest = deepest_level(&cube, 0.001);
-        let nodes = levels(points.len(), |i| points[i], &cube, deepest);
+        let nodes = whole_levels(&points, &cube, deepest);
         let total: usize = nodes.iter().map(|n| n.points.len()).sum();
         assert_eq!(total, 10);
         assert_eq!(nodes.last().unwrap().key.level, deepest);
@@ -470,7 +601,7 @@ mod tests {
         let (lo, hi) = bounds(&points);
         let cube = Cube::around(lo, hi);
         let deepest = deepest_level(&cube, 0.001);
-        let before = levels(points.len(), |i| points[i], &cube, deepest);
+        let before = whole_levels(&points, &cube, deepest);
         let after = build(points.len(), |i| points[i], &cube, deepest);
         assert!(after.len() < before.len());
         let keys: std::collections::HashSet<_> = after.iter().map(|n| n.key).collect();

@@ -5,6 +5,7 @@ use super::heights::{las_wkt, Heights, VerticalCrs};
 use crate::error::SlrfError;
 use geoff3d_core::utm::UtmZone;
 use geoff3d_core::Geodetic;
+use geoff3d_io::copc::CopcSummary;
 use geoff3d_io::ply::PointCloud;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
@@ -49,7 +50,12 @@ pub fn write_point_copc(
     };
     let wkt = las_wkt(zone, heights.vertical);
     let s = geoff3d_io::copc::write_copc(&path, utm, cloud.colors.as_deref(), &wkt)?;
-    Ok(CopcReport {
+    Ok(copc_report(&s, zone, heights))
+}
+
+/// What report.json says of a COPC file written in `zone` with `heights`.
+pub fn copc_report(s: &CopcSummary, zone: UtmZone, heights: &Heights) -> CopcReport {
+    CopcReport {
         file: COPC_FILE.into(),
         epsg: zone.epsg(),
         points: s.points,
@@ -63,7 +69,7 @@ pub fn write_point_copc(
             .filter(|v| *v == VerticalCrs::MeanSeaLevel)
             .map(VerticalCrs::geotiff_code),
         bytes: s.bytes,
-    })
+    }
 }
 
 #[cfg(test)]

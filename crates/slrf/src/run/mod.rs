@@ -15,6 +15,7 @@ pub mod outputs;
 pub mod pipeline;
 pub mod report;
 pub mod stage;
+pub mod stage_copc;
 pub mod stage_fuse;
 pub mod stage_ortho;
 pub mod store;
@@ -615,7 +616,14 @@ pub fn reconstruct(
         progress(&Progress::Stage("copc"));
     }
     let t0 = Instant::now();
-    written.copc = outputs::write_copc(req, &cloud, utm.as_deref(), &heights, &mut notes);
+    written.copc = outputs::write_copc(
+        req,
+        &cloud,
+        utm.as_deref(),
+        &heights,
+        band_files.is_some(),
+        &mut notes,
+    );
     written
         .files
         .extend(written.copc.iter().map(|c| c.file.clone()));

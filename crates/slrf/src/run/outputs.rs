@@ -368,18 +368,36 @@ pub fn run_heights(req: &RunRequest) -> Heights {
     )
 }
 
-/// `points.copc.laz` of a georeferenced run (`utm`: the cloud as written to points.laz). One
-/// that cannot be written is a note: `geoff3d export copc` can make it again.
+/// `points.copc.laz` of a georeferenced run (`utm`: the cloud as written to points.laz),
+/// put together from the COPC part tasks' files when the cloud is the fusion bands' (`bands`)
+/// and they are all there, else written from the cloud: the same bytes. One that cannot be
+/// written is a note: `geoff3d export copc` can make it again.
 pub fn write_copc(
     req: &RunRequest,
     cloud: &PointCloud,
     utm: Option<&[[f64; 3]]>,
     heights: &Heights,
+    bands: bool,
     notes: &mut Vec<String>,
 ) -> Option<crate::maps::copc::CopcReport> {
     let origin = req.scene.frame.origin()?;
     if !req.settings.copc || cloud.is_empty() {
         return None;
+    }
+    if bands {
+        match super::stage_copc::assemble(req, heights) {
+            Ok(r) => {
+                notes.push(format!(
+                    "points.copc.laz put together from its {} parts (`geoff3d run copc`)",
+                    r.parts
+                ));
+                return Some(r.report);
+            }
+            Err(super::stage_copc::NoParts::NotWanted(_)) => {}
+            Err(super::stage_copc::NoParts::Unusable(why)) => notes.push(format!(
+                "points.copc.laz coded here, its parts could not be put together: {why}"
+            )),
+        }
     }
     match crate::maps::copc::write_point_copc(req.out, cloud, utm, origin, heights) {
         Ok(r) => Some(r),

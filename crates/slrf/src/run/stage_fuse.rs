@@ -24,7 +24,7 @@ pub const BANDS_FILE: &str = "fusion.json";
 
 /// What a band task records beside its cloud.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-struct BandRecord {
+pub(super) struct BandRecord {
     fingerprint: String,
     transforms: String,
     band: usize,
@@ -36,9 +36,19 @@ struct BandRecord {
     /// The band's part of `points.laz` (`band_NNNNN.lazpart`), when the scene is
     /// georeferenced and the part could be coded.
     laz: Option<LazPart>,
+    /// The band's points in UTM for the COPC file's parts (`band_NNNNN.buckets`), when
+    /// written.
+    #[serde(default)]
+    pub copc: Option<super::stage_copc::BandPoints>,
 }
 
-fn fused_dir(out: &Path) -> PathBuf {
+impl BandRecord {
+    pub fn points(&self) -> usize {
+        self.points
+    }
+}
+
+pub(super) fn fused_dir(out: &Path) -> PathBuf {
     out.join(FUSED_DIR)
 }
 
@@ -127,7 +137,7 @@ pub enum BandTask {
     Kept,
 }
 
-fn band_done(out: &Path, b: usize, plan: &BandPlan) -> Option<BandRecord> {
+pub(super) fn band_done(out: &Path, b: usize, plan: &BandPlan) -> Option<BandRecord> {
     let r: BandRecord = read_json(&band_record_path(out, b))?;
     (r.fingerprint == plan.fingerprint && r.transforms == plan.transforms && r.band == b)
         .then_some(r)
@@ -158,7 +168,16 @@ pub fn fuse(req: &RunRequest, b: usize) -> Result<BandTask, SlrfError> {
     }
     let store = ChunkStore::new(chunks_dir);
     let (fused, missing) = fuse_band(req, band, plan.voxel, &store, &transforms)?;
-    let laz = band_laz_part(req, b, &fused)?;
+    let coding = super::outputs::laz_coding(req);
+    let utm = coding.as_ref().map(|c| c.to_utm(&fused.cloud, &fused.rows));
+    let laz = match (&coding, &utm) {
+        (Some(c), Some(utm)) => band_laz_part(req, b, &fused, c, utm)?,
+        _ => None,
+    };
+    let copc = match &utm {
+        Some(utm) => super::stage_copc::write_band_points(req, b, &fused, utm)?,
+        None => None,
+    };
     let path = band_cloud_path(req.out, b);
     // Fused positions are f32 (the voxel cells), so 32-bit floats hold them exactly.
     write_ply(&path, &fused.cloud, CoordPrecision::Float)?;
@@ -173,6 +192,7 @@ pub fn fuse(req: &RunRequest, b: usize) -> Result<BandTask, SlrfError> {
             missing_images: missing,
             rows: fused.rows,
             laz,
+            copc,
         },
     )?;
     Ok(BandTask::Fused {
@@ -181,16 +201,18 @@ pub fn fuse(req: &RunRequest, b: usize) -> Result<BandTask, SlrfError> {
     })
 }
 
-/// Codes band `b`'s points as its part of `points.laz` and writes it; `None` (the finish
-/// codes them) for a local scene or points the file cannot hold.
-fn band_laz_part(req: &RunRequest, b: usize, fused: &Fused) -> Result<Option<LazPart>, SlrfError> {
-    let Some(coding) = super::outputs::laz_coding(req) else {
-        return Ok(None);
-    };
+/// Codes band `b`'s points (`utm`: converted as the run converts them) as its part of
+/// `points.laz` and writes it; `None` (the finish codes them) for points the file cannot hold.
+fn band_laz_part(
+    req: &RunRequest,
+    b: usize,
+    fused: &Fused,
+    coding: &super::outputs::LazCoding,
+    utm: &[[f64; 3]],
+) -> Result<Option<LazPart>, SlrfError> {
     let path = band_laz_path(req.out, b);
-    let utm = coding.to_utm(&fused.cloud, &fused.rows);
     let colors = fused.cloud.colors.as_deref();
-    let Ok((part, bytes)) = compress_part(&path, &utm, colors, coding.offsets, &fused.rows) else {
+    let Ok((part, bytes)) = compress_part(&path, utm, colors, coding.offsets, &fused.rows) else {
         // The finish codes the whole cloud and reports what is wrong with it.
         return Ok(None);
     };
