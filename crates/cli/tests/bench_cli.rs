@@ -1,5 +1,6 @@
 //! The setting studies as a user runs them, on tiny scenes: `geoff3d bench priors` and
-//! `geoff3d bench chunk-size` print one row per predictor and setting with every metric.
+//! `geoff3d bench chunk-size` print one row per predictor and setting with every metric; the
+//! scale model (`geoff3d bench distributed`) adds its parts up.
 
 mod common;
 
@@ -93,4 +94,47 @@ fn the_chunk_size_study_times_and_measures_the_network() {
         .unwrap();
     assert!(!bad.status.success());
     assert!(String::from_utf8_lossy(&bad.stderr).contains("at least 2"));
+}
+
+/// `geoff3d bench distributed`: on one GPU every task runs one after the other, so the wall
+/// time is every chunk, every task and the finish added up; more GPUs never take longer.
+#[test]
+fn the_scale_model_adds_up_on_one_gpu() {
+    let out = ok(&geoff3d()
+        .args(["bench", "distributed", "--views", "2000", "--gpus", "1,8"])
+        .args([
+            "--chunk-seconds",
+            "2",
+            "--finish-seconds-per-1000-views",
+            "10",
+        ])
+        .args(["--band-seconds-per-1000-views", "3"])
+        .args(["--copc-seconds-per-1000-views", "5"])
+        .args(["--ortho-seconds-per-1000-views", "7"])
+        .output()
+        .unwrap());
+    let cells = row(&out, "2000");
+    let header: Vec<&str> = out
+        .lines()
+        .find(|l| l.starts_with("| views"))
+        .unwrap()
+        .trim_matches('|')
+        .split('|')
+        .map(str::trim)
+        .collect();
+    assert_eq!(header.len(), cells.len() + 1, "{out}");
+    let value = |name: &str| -> f64 {
+        let at = header
+            .iter()
+            .position(|h| *h == name)
+            .unwrap_or_else(|| panic!("{name}"));
+        cells[at - 1].parse().unwrap()
+    };
+    assert_eq!(value("band work (s)"), 6.0);
+    assert_eq!(value("COPC part work (s)"), 10.0);
+    assert_eq!(value("orthophoto part work (s)"), 14.0);
+    assert_eq!(value("one-machine finish (s)"), 20.0);
+    let chunks = value("chunks");
+    assert_eq!(value("1 GPU (s)"), 2.0 * chunks + 6.0 + 10.0 + 14.0 + 20.0);
+    assert!(value("8 GPUs (s)") < value("1 GPU (s)"));
 }

@@ -169,6 +169,10 @@ fn buckets_give_every_point_of_an_area_once() {
         assert_eq!(p.rgb, colors[p.local as usize]);
     }
     assert!(seen.iter().all(|&s| s));
+    // A pass over every point gives them in file order.
+    let mut passed = Vec::new();
+    file.for_each_point(|p| passed.push(*p)).unwrap();
+    assert!(passed.iter().eq(all.iter().map(|p| &p.xyz)));
     let (x0, y0) = (points[0][0] - 10.0, points[0][1] - 10.0);
     let area = [[x0, x0 + 20.0], [y0, y0 + 20.0]];
     let some = file.points_in(&[area]).unwrap();

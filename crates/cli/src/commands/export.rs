@@ -340,7 +340,7 @@ pub fn export_dsm(dir: &Path, settings: &MapSettings) -> Result<DsmReport> {
         .collect();
     let inputs = MapInputs {
         cloud: &cloud,
-        utm: Some(utm),
+        utm: geoff3d_slrf::maps::UtmCloud::Points(utm),
         cameras: &cameras,
         origin,
         voxel,

@@ -211,6 +211,28 @@ impl BucketFile {
         })
     }
 
+    /// Calls `f` with the coordinates of every point, in file order, reading a block of
+    /// records at a time (what a pass over the whole cloud holds).
+    pub fn for_each_point(&self, mut f: impl FnMut(&[f64; 3])) -> Result<()> {
+        let io = |e| IoError::io(&self.path, e);
+        let mut file = std::fs::File::open(&self.path).map_err(io)?;
+        file.seek(SeekFrom::Start(self.data_at)).map_err(io)?;
+        let mut reader = std::io::BufReader::new(file);
+        let mut block = vec![0u8; RECORDS_PER_BATCH * POINT_LEN];
+        let mut left = self.points as usize;
+        let f64_at = |r: &[u8], at: usize| f64::from_le_bytes(r[at..at + 8].try_into().expect("8"));
+        while left > 0 {
+            let n = left.min(RECORDS_PER_BATCH);
+            let bytes = &mut block[..n * POINT_LEN];
+            reader.read_exact(bytes).map_err(io)?;
+            for r in bytes.chunks_exact(POINT_LEN) {
+                f(&[f64_at(r, 4), f64_at(r, 12), f64_at(r, 20)]);
+            }
+            left -= n;
+        }
+        Ok(())
+    }
+
     /// The points of every bucket that reaches one of `boxes` (x range, y range), bucket by
     /// bucket in file order.
     pub fn points_in(&self, boxes: &[[[f64; 2]; 2]]) -> Result<Vec<BucketPoint>> {

@@ -110,7 +110,7 @@ mod tests {
             };
             let inputs = MapInputs {
                 cloud: &cloud,
-                utm: None,
+                utm: crate::maps::UtmCloud::Convert,
                 cameras: &[],
                 origin,
                 voxel: 0.5,

@@ -28,7 +28,7 @@ use grid::MapGrid;
 pub use heights::{height_reference, Heights, VerticalCrs};
 use holes::HoleFill;
 use serde::{Deserialize, Serialize};
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 /// Enclosed DSM holes up to this many cells are interpolated (16 × 16 cells; 2.6 m² at 10 cm).
 pub const DEFAULT_MAX_HOLE_CELLS: usize = 256;
@@ -67,15 +67,28 @@ impl Default for MapSettings {
 /// cameras (working resolution).
 pub struct MapInputs<'a> {
     pub cloud: &'a PointCloud,
-    /// The cloud already in the origin's UTM zone (as written to points.laz), if at hand;
-    /// dropped once the DSM is made.
-    pub utm: Option<Vec<[f64; 3]>>,
+    /// The cloud in the origin's UTM zone (as written to points.laz), where it is at hand.
+    pub utm: UtmCloud<'a>,
     pub cameras: &'a [(Se3, Pinhole)],
     pub origin: Geodetic,
     /// The fusion voxel (m).
     pub voxel: f64,
     /// What the heights are measured from (the scene's altitude reference), for the report.
     pub heights: &'a Heights,
+}
+
+/// The fused cloud in the origin's UTM zone, as the maps get it.
+pub enum UtmCloud<'a> {
+    /// Not at hand: converted from the cloud (in one run of points).
+    Convert,
+    /// Converted (as written to points.laz); dropped once the DSM is made.
+    Points(Vec<[f64; 3]>),
+    /// As the run converted it, in the fusion bands' bucketed files (every point once, in any
+    /// order), with its extent: read one file at a time, not held whole.
+    Bucketed {
+        files: &'a [PathBuf],
+        extent: [[f64; 3]; 2],
+    },
 }
 
 /// What `dsm.tif` holds.
@@ -206,17 +219,34 @@ pub fn write_dsm(
     }
     let (cell, gsd) = dsm_resolution(&inputs, settings)?;
     let zone = UtmZone::for_position(inputs.origin.lat, inputs.origin.lon);
-    let utm = match inputs.utm {
-        Some(utm) if utm.len() == inputs.cloud.len() => utm,
-        _ => geoff3d_io::las::enu_to_utm(
-            &inputs.cloud.points,
-            inputs.origin,
-            zone,
-            &[inputs.cloud.len()],
-        ),
+    let (grid, values, fill) = match inputs.utm {
+        UtmCloud::Bucketed { files, extent } => {
+            // The grid covers the extent as it covers the points; the highest point per
+            // cell does not depend on the order the files give them in.
+            let grid = MapGrid::covering(&extent, cell)?;
+            let mut top = dsm::empty(&grid);
+            for path in files {
+                geoff3d_io::copc::BucketFile::open(path)?
+                    .for_each_point(|p| dsm::raise(&mut top, std::iter::once(p), &grid))?;
+            }
+            let fill = dsm::fill(&mut top, &grid, settings.max_hole_cells);
+            (grid, top, fill)
+        }
+        utm => {
+            let utm = match utm {
+                UtmCloud::Points(utm) if utm.len() == inputs.cloud.len() => utm,
+                _ => geoff3d_io::las::enu_to_utm(
+                    &inputs.cloud.points,
+                    inputs.origin,
+                    zone,
+                    &[inputs.cloud.len()],
+                ),
+            };
+            let grid = MapGrid::covering(&utm, cell)?;
+            let (values, fill) = dsm::surface(&utm, &grid, settings.max_hole_cells);
+            (grid, values, fill)
+        }
     };
-    let grid = MapGrid::covering(&utm, cell)?;
-    let (values, fill) = dsm::surface(&utm, &grid, settings.max_hole_cells);
     let cells_with_points =
         values.iter().filter(|&&v| v != dsm::NODATA).count() - fill.cells_filled;
     let file = "dsm.tif";

@@ -593,37 +593,31 @@ pub fn reconstruct(
     progress(&Progress::Stage("export"));
     let t0 = Instant::now();
     let heights = outputs::run_heights(req);
+    let fused = outputs::FusedCloud {
+        cloud: &cloud,
+        rows: &rows,
+        bands: band_files.as_ref(),
+    };
     let outputs::Exported {
         mut written,
         cameras: cams,
-        utm,
+        mut utm,
     } = outputs::write_outputs(
         req,
         &inferred.outcomes,
         &store,
         &aligned.final_,
-        &outputs::FusedCloud {
-            cloud: &cloud,
-            rows: &rows,
-            bands: band_files.as_ref(),
-        },
+        &fused,
         &heights,
         &mut notes,
     )?;
     timings.export = t0.elapsed().as_secs_f64();
 
-    if req.settings.copc && utm.is_some() {
+    if req.settings.copc && written.laz_epsg.is_some() {
         progress(&Progress::Stage("copc"));
     }
     let t0 = Instant::now();
-    written.copc = outputs::write_copc(
-        req,
-        &cloud,
-        utm.as_deref(),
-        &heights,
-        band_files.is_some(),
-        &mut notes,
-    );
+    written.copc = outputs::write_copc(req, &fused, &mut utm, &heights, &mut notes);
     written
         .files
         .extend(written.copc.iter().map(|c| c.file.clone()));
@@ -632,7 +626,7 @@ pub fn reconstruct(
     if req.settings.maps.is_some() {
         progress(&Progress::Stage("maps"));
     }
-    let maps = outputs::write_maps(req, &cams, &cloud, utm, voxel, &heights, &mut notes);
+    let maps = outputs::write_maps(req, &cams, &fused, utm, voxel, &heights, &mut notes);
     (written.dsm, written.ortho) = (maps.dsm, maps.ortho);
     let map_files = written.dsm.iter().map(|d| d.file.clone());
     written

@@ -8,6 +8,7 @@ use super::store::ChunkStore;
 use super::RunRequest;
 use crate::error::SlrfError;
 use crate::maps::heights::{las_wkt, Heights};
+use crate::maps::UtmCloud;
 use geoff3d_core::rng::{choose_sorted, rng_for, Stage};
 use geoff3d_core::utm::UtmZone;
 use geoff3d_core::Geodetic;
@@ -181,15 +182,15 @@ pub struct FusedCloud<'a> {
 }
 
 /// `points.laz` of a georeferenced run, put together from the bands' parts when each has
-/// one coded as this run codes it, else coded here: the same bytes. Returns the cloud in UTM.
+/// one coded as this run codes it, else coded here: the same bytes. Returns the cloud in UTM
+/// when it was converted for it.
 fn write_points_laz(
     path: &Path,
     fused: &FusedCloud,
     coding: &LazCoding,
     heights: &Heights,
     notes: &mut Vec<String>,
-) -> Result<Vec<[f64; 3]>, geoff3d_io::IoError> {
-    let utm = coding.to_utm(fused.cloud, fused.rows);
+) -> Result<Option<Vec<[f64; 3]>>, geoff3d_io::IoError> {
     let wkt = las_wkt(coding.zone, heights.vertical);
     let parts = fused.bands.and_then(|b| b.laz.as_ref()).filter(|parts| {
         let points: u64 = parts.iter().map(|(_, p)| p.points()).sum();
@@ -202,7 +203,7 @@ fn write_points_laz(
                     "points.laz put together from the {} fusion bands' parts",
                     parts.len()
                 ));
-                return Ok(utm);
+                return Ok(None);
             }
             // A part changed or lost since its band was fused: the cloud is here, so the
             // file is coded from it (the same bytes) and the reason kept.
@@ -211,9 +212,10 @@ fn write_points_laz(
             )),
         }
     }
+    let utm = coding.to_utm(fused.cloud, fused.rows);
     let colors = fused.cloud.colors.as_deref();
     write_laz(path, &utm, colors, coding.offsets, fused.rows, &wkt)?;
-    Ok(utm)
+    Ok(Some(utm))
 }
 
 /// `points.ply`: the bands' clouds one after the other when the run has them, else written
@@ -275,10 +277,10 @@ pub fn write_outputs(
     });
     notes.extend(ply?);
     files.push("points.ply".to_string());
-    let utm = laz?;
+    let laz = laz?;
     notes.extend(laz_notes);
     let mut laz_epsg = None;
-    match (&coding, &utm) {
+    match (&coding, &laz) {
         (Some(c), Some(_)) => {
             laz_epsg = Some(c.zone.epsg());
             files.push("points.laz".into());
@@ -333,7 +335,7 @@ pub fn write_outputs(
     Ok(Exported {
         written,
         cameras: cams,
-        utm,
+        utm: laz.flatten(),
     })
 }
 
@@ -341,7 +343,8 @@ pub fn write_outputs(
 pub struct Exported {
     pub written: Written,
     pub cameras: Vec<FinalCamera>,
-    /// The fused cloud in the origin's UTM zone, as written to points.laz.
+    /// The fused cloud in the origin's UTM zone, as written to points.laz, when it was
+    /// converted for it (not when the file was put together from the bands' parts).
     pub utm: Option<Vec<[f64; 3]>>,
 }
 
@@ -368,23 +371,23 @@ pub fn run_heights(req: &RunRequest) -> Heights {
     )
 }
 
-/// `points.copc.laz` of a georeferenced run (`utm`: the cloud as written to points.laz),
-/// put together from the COPC part tasks' files when the cloud is the fusion bands' (`bands`)
-/// and they are all there, else written from the cloud: the same bytes. One that cannot be
+/// `points.copc.laz` of a georeferenced run, put together from the COPC part tasks' files when
+/// the cloud is the fusion bands' and they are all there, else written from the cloud in UTM
+/// (`utm`: as written to points.laz; converted and kept here when not at hand): the same bytes. One that cannot be
 /// written is a note: `geoff3d export copc` can make it again.
 pub fn write_copc(
     req: &RunRequest,
-    cloud: &PointCloud,
-    utm: Option<&[[f64; 3]]>,
+    fused: &FusedCloud,
+    utm: &mut Option<Vec<[f64; 3]>>,
     heights: &Heights,
-    bands: bool,
     notes: &mut Vec<String>,
 ) -> Option<crate::maps::copc::CopcReport> {
-    let origin = req.scene.frame.origin()?;
+    let cloud = fused.cloud;
+    let coding = laz_coding(req)?;
     if !req.settings.copc || cloud.is_empty() {
         return None;
     }
-    if bands {
+    if fused.bands.is_some() {
         match super::stage_copc::assemble(req, heights) {
             Ok(r) => {
                 notes.push(format!(
@@ -399,7 +402,9 @@ pub fn write_copc(
             )),
         }
     }
-    match crate::maps::copc::write_point_copc(req.out, cloud, utm, origin, heights) {
+    // Converted as points.laz converts it (in its rows), and kept for the DSM.
+    let utm = utm.get_or_insert_with(|| coding.to_utm(cloud, fused.rows));
+    match crate::maps::copc::write_point_copc(req.out, cloud, Some(utm), coding.origin, heights) {
         Ok(r) => Some(r),
         Err(e) => {
             notes.push(format!("points.copc.laz not written: {e}"));
@@ -414,7 +419,7 @@ pub fn write_copc(
 pub fn write_maps(
     req: &RunRequest,
     cams: &[FinalCamera],
-    cloud: &PointCloud,
+    fused: &FusedCloud,
     utm: Option<Vec<[f64; 3]>>,
     voxel: f64,
     heights: &Heights,
@@ -431,8 +436,20 @@ pub fn write_maps(
     };
     let t0 = std::time::Instant::now();
     let cameras: Vec<(Se3, Pinhole)> = cams.iter().map(|(_, p, k, _)| (*p, *k)).collect();
+    // The UTM points as points.laz has them: converted already, else the bands' bucketed
+    // files (not held whole), else converted here in the same rows.
+    let buckets = fused.bands.and_then(|b| b.buckets.as_ref());
+    let utm = match (utm, buckets, laz_coding(req)) {
+        (Some(utm), _, _) => UtmCloud::Points(utm),
+        (None, Some(b), _) => UtmCloud::Bucketed {
+            files: &b.files,
+            extent: b.extent,
+        },
+        (None, None, Some(coding)) => UtmCloud::Points(coding.to_utm(fused.cloud, fused.rows)),
+        (None, None, None) => UtmCloud::Convert,
+    };
     let inputs = crate::maps::MapInputs {
-        cloud,
+        cloud: fused.cloud,
         utm,
         cameras: &cameras,
         origin,

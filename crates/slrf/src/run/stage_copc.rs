@@ -79,6 +79,31 @@ pub(super) fn write_band_points(
     }))
 }
 
+/// The fusion bands' points in UTM (as the run converts them), in their bucketed files.
+pub struct BucketedCloud {
+    pub files: Vec<PathBuf>,
+    /// The smallest and largest coordinate on each axis.
+    pub extent: [[f64; 3]; 2],
+}
+
+/// The bucketed files of `records`' bands, when every band holding points kept them and its
+/// file holds as many as it fused.
+pub(super) fn bucketed_cloud(out: &Path, records: &[BandRecord]) -> Option<BucketedCloud> {
+    let mut files = Vec::new();
+    let mut extent = EMPTY_EXTENT;
+    for (b, r) in records.iter().enumerate().filter(|(_, r)| r.points() > 0) {
+        let kept = r.copc.as_ref()?;
+        let path = buckets_path(out, b);
+        let file = BucketFile::open(&path).ok()?;
+        if file.points != r.points() as u64 {
+            return None;
+        }
+        widen(&mut extent, &kept.extent);
+        files.push(path);
+    }
+    (!files.is_empty()).then_some(BucketedCloud { files, extent })
+}
+
 /// What every part and the finish agree on.
 struct CopcPlan {
     frame: CopcFrame,

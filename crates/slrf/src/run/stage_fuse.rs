@@ -16,6 +16,7 @@ use geoff3d_io::atomic::write_atomic;
 use geoff3d_io::laz_parts::{compress_part, LazPart};
 use geoff3d_io::ply::{read_ply, write_ply, CoordPrecision};
 use geoff3d_io::run_alignment::read_run_alignment;
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
@@ -233,6 +234,8 @@ pub struct BandFiles {
     pub ply: Vec<PathBuf>,
     /// Each band's part of `points.laz`, in order, when every band has one.
     pub laz: Option<Vec<(PathBuf, LazPart)>>,
+    /// The bands' points in UTM, bucketed, when every band holding points kept them.
+    pub buckets: Option<super::stage_copc::BucketedCloud>,
 }
 
 /// The run's cloud from its fused bands, when every band is there for exactly these chunks,
@@ -264,20 +267,24 @@ pub fn fused_bands(
             None => return Ok(None),
         }
     }
-    let mut clouds = Vec::with_capacity(records.len());
-    for (b, r) in records.iter().enumerate() {
-        let path = band_cloud_path(req.out, b);
-        let cloud = read_ply(&path)?;
-        if cloud.len() != r.points {
-            return Err(SlrfError::Run(format!(
-                "{}: {} points, its record says {}; fuse the band again (`geoff3d run fuse`)",
-                path.display(),
-                cloud.len(),
-                r.points
-            )));
-        }
-        clouds.push(cloud);
-    }
+    // Read side by side: parsing a band's records costs more than reading its file.
+    let clouds = records
+        .par_iter()
+        .enumerate()
+        .map(|(b, r)| {
+            let path = band_cloud_path(req.out, b);
+            let cloud = read_ply(&path)?;
+            if cloud.len() != r.points {
+                return Err(SlrfError::Run(format!(
+                    "{}: {} points, its record says {}; fuse the band again (`geoff3d run fuse`)",
+                    path.display(),
+                    cloud.len(),
+                    r.points
+                )));
+            }
+            Ok(cloud)
+        })
+        .collect::<Result<Vec<_>, SlrfError>>()?;
     let mut notes = vec![format!(
         "fused in {} bands of tile rows (`geoff3d run fuse`)",
         records.len()
@@ -303,6 +310,7 @@ pub fn fused_bands(
                 .map(|b| band_cloud_path(req.out, b))
                 .collect(),
             laz,
+            buckets: super::stage_copc::bucketed_cloud(req.out, &records),
         },
     }))
 }
