@@ -729,9 +729,17 @@ struct PartHeader {
 /// Bytes read to find a part's header (ours are a few hundred).
 const PART_HEADER_MAX: u64 = 64 * 1024;
 
-/// A part's header, refusing what [`write_ply_from_parts`] cannot copy: another encoding or
-/// element, list properties, records of the wrong length.
-fn part_header(path: &Path) -> Result<PartHeader> {
+/// A binary little-endian PLY file of one vertex element with fixed-size records, as
+/// [`write_ply`] writes: its header, the bytes it was parsed from, the record length and the
+/// bytes of the records. `bad` says what is wrong with another file.
+struct VertexTable {
+    prefix: Vec<u8>,
+    header: Header,
+    record: u64,
+    body: u64,
+}
+
+fn vertex_table(path: &Path, bad: &str) -> Result<VertexTable> {
     use std::io::Read;
     let f = std::fs::File::open(path).map_err(|e| IoError::io(path, e))?;
     let len = f.metadata().map_err(|e| IoError::io(path, e))?.len();
@@ -740,26 +748,21 @@ fn part_header(path: &Path) -> Result<PartHeader> {
         .read_to_end(&mut prefix)
         .map_err(|e| IoError::io(path, e))?;
     let h = parse_header(&prefix, path)?;
-    let bad = |m: &str| {
-        Err(IoError::format(
-            path,
-            format!("cannot be put together: {m}"),
-        ))
-    };
+    let refuse = |m: &str| Err(IoError::format(path, format!("{bad}: {m}")));
     if h.encoding != Encoding::BinaryLe {
-        return bad("not binary little-endian");
+        return refuse("not binary little-endian");
     }
     let [vertex] = &h.elements[..] else {
-        return bad("not one vertex element");
+        return refuse("not one vertex element");
     };
     if vertex.name != "vertex" {
-        return bad("not one vertex element");
+        return refuse("not one vertex element");
     }
     let mut record = 0u64;
     for p in &vertex.props {
         match p.kind {
             PropKind::Scalar(s) => record += s.size() as u64,
-            PropKind::List { .. } => return bad("a list property"),
+            PropKind::List { .. } => return refuse("a list property"),
         }
     }
     let body = len - h.body_start as u64;
@@ -772,18 +775,98 @@ fn part_header(path: &Path) -> Result<PartHeader> {
             ),
         ));
     }
+    Ok(VertexTable {
+        prefix,
+        header: h,
+        record,
+        body,
+    })
+}
+
+/// A part's header, refusing what [`write_ply_from_parts`] cannot copy: another encoding or
+/// element, list properties, records of the wrong length.
+fn part_header(path: &Path) -> Result<PartHeader> {
+    let table = vertex_table(path, "cannot be put together")?;
+    let count = table.header.elements[0].count;
     // Copied as it is: a header that is not UTF-8 is refused rather than changed.
-    let Ok(text) = String::from_utf8(prefix[..h.body_start].to_vec()) else {
+    let bad = |m: &str| {
+        Err(IoError::format(
+            path,
+            format!("cannot be put together: {m}"),
+        ))
+    };
+    let Ok(text) = String::from_utf8(table.prefix[..table.header.body_start].to_vec()) else {
         return bad("its header is not UTF-8");
     };
-    if !text.contains(&format!("\nelement vertex {}\n", vertex.count)) {
+    if !text.contains(&format!("\nelement vertex {count}\n")) {
         return bad("its count is not on an `element vertex` line of its own");
     }
     Ok(PartHeader {
         text,
-        count: vertex.count,
-        body,
+        count,
+        body: table.body,
     })
+}
+
+/// The vertices of a binary little-endian PLY file of one vertex element with fixed-size
+/// records (as [`write_ply`] writes), from its header (the records' length checked).
+pub fn ply_vertex_count(path: &Path) -> Result<usize> {
+    Ok(vertex_table(path, "not a table of vertices")?
+        .header
+        .elements[0]
+        .count)
+}
+
+/// The vertices at `indices` (ascending, each below the file's count) of a binary
+/// little-endian PLY file of one vertex element with fixed-size records (as [`write_ply`]
+/// writes), read record by record without reading the rest of the file.
+pub fn read_ply_at(path: &Path, indices: &[usize]) -> Result<PointCloud> {
+    use std::io::{Read, Seek, SeekFrom};
+    let table = vertex_table(path, "cannot be read by index")?;
+    let vertex = &table.header.elements[0];
+    if indices.windows(2).any(|w| w[0] >= w[1]) {
+        return Err(IoError::format(path, "vertices asked for out of order"));
+    }
+    if let Some(&last) = indices.last().filter(|&&i| i >= vertex.count) {
+        return Err(IoError::format(
+            path,
+            format!("vertex {last} asked for, the file has {}", vertex.count),
+        ));
+    }
+    let layout = VertexLayout::of(vertex, path)?;
+    let offsets: Vec<(usize, Scalar)> = vertex
+        .props
+        .iter()
+        .scan(0usize, |o, p| {
+            let PropKind::Scalar(s) = p.kind else {
+                unreachable!("checked by vertex_table")
+            };
+            let at = *o;
+            *o += s.size();
+            Some((at, s))
+        })
+        .collect();
+    let mut collector = Collector::new(vertex, layout, indices.len());
+    let io = |e| IoError::io(path, e);
+    let file = std::fs::File::open(path).map_err(io)?;
+    let mut reader = std::io::BufReader::new(file);
+    let start = table.header.body_start as u64;
+    let mut record = vec![0u8; table.record as usize];
+    let mut values = vec![0.0f64; vertex.props.len()];
+    let mut at = 0u64;
+    reader.seek(SeekFrom::Start(start)).map_err(io)?;
+    for &i in indices {
+        let want = i as u64 * table.record;
+        // Forward within the buffer where it can: most gaps are a few records.
+        reader.seek_relative((want - at) as i64).map_err(io)?;
+        reader.read_exact(&mut record).map_err(io)?;
+        at = want + table.record;
+        for (k, &(off, s)) in offsets.iter().enumerate() {
+            values[k] = s.decode(&record[off..], false);
+        }
+        collector.push(&values);
+    }
+    Ok(collector.cloud)
 }
 
 #[cfg(test)]
@@ -919,6 +1002,40 @@ mod tests {
                 .extend(c.confidence.as_ref().unwrap());
         }
         out
+    }
+
+    #[test]
+    fn vertices_read_by_index_are_those_of_the_whole_file() {
+        let dir = tempfile::tempdir().unwrap();
+        for colors in [true, false] {
+            let whole = cloud(0..5000, colors);
+            let path = dir.path().join("c.ply");
+            write_ply(&path, &whole, CoordPrecision::Float).unwrap();
+            let all = read_ply(&path).unwrap();
+            let keep: Vec<usize> = (0..5000).filter(|i| i % 7 == 3 || *i == 4999).collect();
+            let some = read_ply_at(&path, &keep).unwrap();
+            let subset = |c: &PointCloud| PointCloud {
+                points: keep.iter().map(|&i| c.points[i]).collect(),
+                colors: c
+                    .colors
+                    .as_ref()
+                    .map(|v| keep.iter().map(|&i| v[i]).collect()),
+                confidence: c
+                    .confidence
+                    .as_ref()
+                    .map(|v| keep.iter().map(|&i| v[i]).collect()),
+                normals: c
+                    .normals
+                    .as_ref()
+                    .map(|v| keep.iter().map(|&i| v[i]).collect()),
+            };
+            assert_eq!(some, subset(&all));
+            assert!(read_ply_at(&path, &[]).unwrap().is_empty());
+            let e = read_ply_at(&path, &[3, 2]).unwrap_err().to_string();
+            assert!(e.contains("out of order"), "{e}");
+            let e = read_ply_at(&path, &[5000]).unwrap_err().to_string();
+            assert!(e.contains("c.ply") && e.contains("5000"), "{e}");
+        }
     }
 
     #[test]

@@ -63,10 +63,35 @@ impl Default for MapSettings {
     }
 }
 
+/// The fused cloud's positions as the maps read them: held in memory, or read from a run's
+/// files only as far as they are needed.
+pub trait FusedPoints: Sync {
+    fn len(&self) -> usize;
+    fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+    /// The points at `keep` (ascending indices below [`FusedPoints::len`]).
+    fn points_at(&self, keep: &[usize]) -> Result<Vec<[f64; 3]>, SlrfError>;
+    /// Every point, in order.
+    fn all_points(&self) -> Result<&[[f64; 3]], SlrfError>;
+}
+
+impl FusedPoints for PointCloud {
+    fn len(&self) -> usize {
+        self.points.len()
+    }
+    fn points_at(&self, keep: &[usize]) -> Result<Vec<[f64; 3]>, SlrfError> {
+        Ok(keep.iter().map(|&i| self.points[i]).collect())
+    }
+    fn all_points(&self) -> Result<&[[f64; 3]], SlrfError> {
+        Ok(&self.points)
+    }
+}
+
 /// What the maps are made from: a finished run's fused cloud (local ENU about `origin`) and
 /// cameras (working resolution).
 pub struct MapInputs<'a> {
-    pub cloud: &'a PointCloud,
+    pub cloud: &'a dyn FusedPoints,
     /// The cloud in the origin's UTM zone (as written to points.laz), where it is at hand.
     pub utm: UtmCloud<'a>,
     pub cameras: &'a [(Se3, Pinhole)],
@@ -126,11 +151,11 @@ pub fn dsm_resolution(
     // The median of an even subsample (at most ~1M points): the ground plane for the GSD
     // needs no more, and sorting a whole 100M-point cloud would cost seconds.
     let stride = (inputs.cloud.len() / (1 << 20)).max(1);
+    let every: Vec<usize> = (0..inputs.cloud.len()).step_by(stride).collect();
     let z: Vec<f64> = inputs
         .cloud
-        .points
+        .points_at(&every)?
         .iter()
-        .step_by(stride)
         .map(|p| p[2])
         .collect();
     let ground = geoff3d_core::stats::median(&z);
@@ -236,7 +261,7 @@ pub fn write_dsm(
             let utm = match utm {
                 UtmCloud::Points(utm) if utm.len() == inputs.cloud.len() => utm,
                 _ => geoff3d_io::las::enu_to_utm(
-                    &inputs.cloud.points,
+                    inputs.cloud.all_points()?,
                     inputs.origin,
                     zone,
                     &[inputs.cloud.len()],

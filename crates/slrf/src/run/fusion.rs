@@ -289,19 +289,22 @@ pub fn fuse_run(
 /// `None`: no cap applied (the cloud is the fused one).
 pub fn cap_points(
     req: &RunRequest,
-    fused: &Fused,
+    cloud: &super::run_cloud::RunCloud,
+    rows: &[usize],
     notes: &mut Vec<String>,
-) -> Option<(PointCloud, Vec<usize>)> {
+) -> Result<Option<(PointCloud, Vec<usize>)>, SlrfError> {
     let s = req.settings;
-    let max = s.fusion.max_points.filter(|&m| fused.cloud.len() > m)?;
+    let Some(max) = s.fusion.max_points.filter(|&m| cloud.len() > m) else {
+        return Ok(None);
+    };
     let mut rng = geoff3d_core::rng::rng_for(s.seed, geoff3d_core::rng::Stage::Fusion, 0);
-    let keep = geoff3d_core::rng::choose_sorted(&mut rng, fused.cloud.len(), max);
+    let keep = geoff3d_core::rng::choose_sorted(&mut rng, cloud.len(), max);
     notes.push(format!(
         "--max-points: kept {max} of {} fused points",
-        fused.cloud.len()
+        cloud.len()
     ));
-    let rows = kept_per_row(&fused.rows, &keep);
-    Some((super::outputs::subset(&fused.cloud, &keep), rows))
+    let rows = kept_per_row(rows, &keep);
+    Ok(Some((cloud.at(&keep)?, rows)))
 }
 
 /// How many of `keep` (sorted indices) fall in each run of `rows` (lengths); runs left empty

@@ -14,6 +14,7 @@ pub mod normalise;
 pub mod outputs;
 pub mod pipeline;
 pub mod report;
+pub mod run_cloud;
 pub mod stage;
 pub mod stage_copc;
 pub mod stage_fuse;
@@ -564,29 +565,29 @@ pub fn reconstruct(
     progress(&Progress::Stage("fusion"));
     let t0 = Instant::now();
     let voxel = fusion::voxel_size(&req.settings.fusion, &inferred.outcomes, &mut notes);
-    let (fused, band_files) =
+    let (cloud, rows, n_fused_in, band_files) =
         match stage_fuse::fused_bands(req, &fp, &inferred.outcomes, &aligned.final_, voxel)? {
             Some(bands) => {
                 notes.extend(bands.notes);
-                (bands.fused, Some(bands.files))
+                (bands.cloud, bands.rows, bands.n_input, Some(bands.files))
             }
-            None => (
-                fusion::fuse_run(
+            None => {
+                let fused = fusion::fuse_run(
                     req,
                     &inferred.outcomes,
                     &store,
                     &aligned.final_,
                     voxel,
                     &mut notes,
-                )?,
-                None,
-            ),
+                )?;
+                let cloud = run_cloud::RunCloud::in_memory(fused.cloud);
+                (cloud, fused.rows, fused.n_input, None)
+            }
         };
-    let n_fused_in = fused.n_input;
     // A capped cloud is no longer the bands' clouds one after the other.
-    let (cloud, rows, band_files) = match fusion::cap_points(req, &fused, &mut notes) {
-        Some((cloud, rows)) => (cloud, rows, None),
-        None => (fused.cloud, fused.rows, band_files),
+    let (cloud, rows, band_files) = match fusion::cap_points(req, &cloud, &rows, &mut notes)? {
+        Some((capped, rows)) => (run_cloud::RunCloud::in_memory(capped), rows, None),
+        None => (cloud, rows, band_files),
     };
     timings.fusion = t0.elapsed().as_secs_f64();
 

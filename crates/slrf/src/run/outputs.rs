@@ -3,6 +3,7 @@
 //! `plan.json`; then the maps.
 
 use super::infer::{ChunkOutcome, ChunkStatus};
+use super::run_cloud::RunCloud;
 use super::stage_fuse::BandFiles;
 use super::store::ChunkStore;
 use super::RunRequest;
@@ -94,9 +95,9 @@ pub fn final_cameras(
 
 fn colmap_model(
     cams: &[(String, Se3, Pinhole, usize)],
-    cloud: &PointCloud,
+    cloud: &RunCloud,
     req: &RunRequest,
-) -> ColmapModel {
+) -> Result<ColmapModel, SlrfError> {
     let mut cameras: Vec<ColmapCamera> = Vec::new();
     let mut images = Vec::with_capacity(cams.len());
     for (n, (name, c2w, k, _)) in cams.iter().enumerate() {
@@ -129,20 +130,21 @@ fn colmap_model(
     }
     let mut rng = rng_for(req.settings.seed, Stage::Fusion, 1);
     let keep = choose_sorted(&mut rng, cloud.len(), req.settings.colmap_max_points);
-    let colors = cloud.colors.as_ref();
-    let points = keep
-        .iter()
-        .map(|&i| ColmapPoint {
-            xyz: cloud.points[i],
+    // Only these points are read when the cloud is still on disk.
+    let kept = cloud.at(&keep)?;
+    let colors = kept.colors.as_ref();
+    let points = (0..kept.len())
+        .map(|i| ColmapPoint {
+            xyz: kept.points[i],
             rgb: colors.map_or([128, 128, 128], |c| c[i]),
             error: 0.0,
         })
         .collect();
-    ColmapModel {
+    Ok(ColmapModel {
         cameras,
         images,
         points,
-    }
+    })
 }
 
 /// How a georeferenced run codes `points.laz`: its origin, the origin's UTM zone, and the
@@ -174,7 +176,7 @@ pub fn laz_coding(req: &RunRequest) -> Option<LazCoding> {
 
 /// The run's fused cloud, as the point files are written from it.
 pub struct FusedCloud<'a> {
-    pub cloud: &'a PointCloud,
+    pub cloud: &'a RunCloud,
     /// The points of each tile row holding any, in order (`Fused::rows`).
     pub rows: &'a [usize],
     /// The fusion bands' files, when the cloud is theirs one after the other (no cap).
@@ -190,7 +192,7 @@ fn write_points_laz(
     coding: &LazCoding,
     heights: &Heights,
     notes: &mut Vec<String>,
-) -> Result<Option<Vec<[f64; 3]>>, geoff3d_io::IoError> {
+) -> Result<Option<Vec<[f64; 3]>>, SlrfError> {
     let wkt = las_wkt(coding.zone, heights.vertical);
     let parts = fused.bands.and_then(|b| b.laz.as_ref()).filter(|parts| {
         let points: u64 = parts.iter().map(|(_, p)| p.points()).sum();
@@ -212,18 +214,16 @@ fn write_points_laz(
             )),
         }
     }
-    let utm = coding.to_utm(fused.cloud, fused.rows);
-    let colors = fused.cloud.colors.as_deref();
+    let cloud = fused.cloud.whole()?;
+    let utm = coding.to_utm(cloud, fused.rows);
+    let colors = cloud.colors.as_deref();
     write_laz(path, &utm, colors, coding.offsets, fused.rows, &wkt)?;
     Ok(Some(utm))
 }
 
 /// `points.ply`: the bands' clouds one after the other when the run has them, else written
 /// from the cloud (the same bytes). Returns a note on how it was written.
-fn write_points_ply(
-    path: &Path,
-    fused: &FusedCloud,
-) -> Result<Option<String>, geoff3d_io::IoError> {
+fn write_points_ply(path: &Path, fused: &FusedCloud) -> Result<Option<String>, SlrfError> {
     let mut note = None;
     if let Some(b) = fused.bands {
         match write_ply_from_parts(path, &b.ply) {
@@ -240,7 +240,7 @@ fn write_points_ply(
             }
         }
     }
-    write_ply(path, fused.cloud, CoordPrecision::Float)?;
+    write_ply(path, fused.cloud.whole()?, CoordPrecision::Float)?;
     Ok(note)
 }
 
@@ -302,7 +302,7 @@ pub fn write_outputs(
         },
     )?;
     files.push("cameras.json".into());
-    let model = colmap_model(&cams, cloud, req);
+    let model = colmap_model(&cams, cloud, req)?;
     let mut colmap_points = 0;
     // COLMAP cannot represent some names (whitespace): say so instead of losing the run.
     match model.problem() {
@@ -403,8 +403,14 @@ pub fn write_copc(
         }
     }
     // Converted as points.laz converts it (in its rows), and kept for the DSM.
-    let utm = utm.get_or_insert_with(|| coding.to_utm(cloud, fused.rows));
-    match crate::maps::copc::write_point_copc(req.out, cloud, Some(utm), coding.origin, heights) {
+    let written = cloud.whole().and_then(|whole| {
+        let utm = match utm {
+            Some(utm) => utm,
+            None => utm.insert(coding.to_utm(whole, fused.rows)),
+        };
+        crate::maps::copc::write_point_copc(req.out, whole, Some(utm), coding.origin, heights)
+    });
+    match written {
         Ok(r) => Some(r),
         Err(e) => {
             notes.push(format!("points.copc.laz not written: {e}"));
@@ -445,7 +451,13 @@ pub fn write_maps(
             files: &b.files,
             extent: b.extent,
         },
-        (None, None, Some(coding)) => UtmCloud::Points(coding.to_utm(fused.cloud, fused.rows)),
+        (None, None, Some(coding)) => match fused.cloud.whole() {
+            Ok(whole) => UtmCloud::Points(coding.to_utm(whole, fused.rows)),
+            Err(e) => {
+                notes.push(format!("dsm.tif not written: {e}"));
+                return MapsWritten::default();
+            }
+        },
         (None, None, None) => UtmCloud::Convert,
     };
     let inputs = crate::maps::MapInputs {

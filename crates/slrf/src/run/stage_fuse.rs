@@ -7,16 +7,15 @@
 
 use super::fusion::{default_bands, fuse_band, plan_bands, voxel_size, BandPlan, Fused};
 use super::infer::ChunkOutcome;
+use super::run_cloud::RunCloud;
 use super::store::ChunkStore;
 use super::{run_until_aligned, Progress, RunRequest};
 use crate::error::SlrfError;
-use crate::fuse::tiles::concat;
 use geoff3d_core::Sim3;
 use geoff3d_io::atomic::write_atomic;
 use geoff3d_io::laz_parts::{compress_part, LazPart};
-use geoff3d_io::ply::{read_ply, write_ply, CoordPrecision};
+use geoff3d_io::ply::{ply_vertex_count, write_ply, CoordPrecision};
 use geoff3d_io::run_alignment::read_run_alignment;
-use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
@@ -221,9 +220,13 @@ fn band_laz_part(
     Ok(Some(part))
 }
 
-/// The bands' fusion, read back.
+/// The bands' fusion, its clouds on disk.
 pub struct FusedBands {
-    pub fused: Fused,
+    pub cloud: RunCloud,
+    /// The points that went into the fusion.
+    pub n_input: u64,
+    /// The points of each tile row holding any, in order.
+    pub rows: Vec<usize>,
     pub notes: Vec<String>,
     pub files: BandFiles,
 }
@@ -238,8 +241,8 @@ pub struct BandFiles {
     pub buckets: Option<super::stage_copc::BucketedCloud>,
 }
 
-/// The run's cloud from its fused bands, when every band is there for exactly these chunks,
-/// transforms and voxel; `None` otherwise (the caller fuses in its own process).
+/// The run's cloud from its fused bands (left on disk), when every band is there for exactly
+/// these chunks, transforms and voxel; `None` otherwise (the caller fuses in its own process).
 pub fn fused_bands(
     req: &RunRequest,
     fingerprint: &str,
@@ -267,24 +270,20 @@ pub fn fused_bands(
             None => return Ok(None),
         }
     }
-    // Read side by side: parsing a band's records costs more than reading its file.
-    let clouds = records
-        .par_iter()
-        .enumerate()
-        .map(|(b, r)| {
-            let path = band_cloud_path(req.out, b);
-            let cloud = read_ply(&path)?;
-            if cloud.len() != r.points {
-                return Err(SlrfError::Run(format!(
-                    "{}: {} points, its record says {}; fuse the band again (`geoff3d run fuse`)",
-                    path.display(),
-                    cloud.len(),
-                    r.points
-                )));
-            }
-            Ok(cloud)
-        })
-        .collect::<Result<Vec<_>, SlrfError>>()?;
+    // The clouds stay on disk (the outputs read what they need); their counts are checked.
+    let mut bands = Vec::with_capacity(records.len());
+    for (b, r) in records.iter().enumerate() {
+        let path = band_cloud_path(req.out, b);
+        let count = ply_vertex_count(&path)?;
+        if count != r.points {
+            return Err(SlrfError::Run(format!(
+                "{}: {count} points, its record says {}; fuse the band again (`geoff3d run fuse`)",
+                path.display(),
+                r.points
+            )));
+        }
+        bands.push((path, r.points));
+    }
     let mut notes = vec![format!(
         "fused in {} bands of tile rows (`geoff3d run fuse`)",
         records.len()
@@ -296,14 +295,12 @@ pub fn fused_bands(
         .map(|(b, r)| Some((band_laz_path(req.out, b), r.laz.clone()?)))
         .collect();
     Ok(Some(FusedBands {
-        fused: Fused {
-            cloud: concat(clouds),
-            n_input: records.iter().map(|r| r.input_points).sum(),
-            rows: records
-                .iter()
-                .flat_map(|r| r.rows.iter().copied())
-                .collect(),
-        },
+        cloud: RunCloud::of_bands(bands),
+        n_input: records.iter().map(|r| r.input_points).sum(),
+        rows: records
+            .iter()
+            .flat_map(|r| r.rows.iter().copied())
+            .collect(),
         notes,
         files: BandFiles {
             ply: (0..records.len())
