@@ -31,6 +31,19 @@ impl PointCloud {
         self.points.len()
     }
 
+    /// The points at `keep` (indices) with their attributes.
+    pub fn subset(&self, keep: &[usize]) -> PointCloud {
+        fn pick<T: Copy>(v: &[T], keep: &[usize]) -> Vec<T> {
+            keep.iter().map(|&i| v[i]).collect()
+        }
+        PointCloud {
+            points: pick(&self.points, keep),
+            colors: self.colors.as_deref().map(|c| pick(c, keep)),
+            confidence: self.confidence.as_deref().map(|c| pick(c, keep)),
+            normals: self.normals.as_deref().map(|c| pick(c, keep)),
+        }
+    }
+
     pub fn is_empty(&self) -> bool {
         self.points.is_empty()
     }
@@ -1014,22 +1027,7 @@ mod tests {
             let all = read_ply(&path).unwrap();
             let keep: Vec<usize> = (0..5000).filter(|i| i % 7 == 3 || *i == 4999).collect();
             let some = read_ply_at(&path, &keep).unwrap();
-            let subset = |c: &PointCloud| PointCloud {
-                points: keep.iter().map(|&i| c.points[i]).collect(),
-                colors: c
-                    .colors
-                    .as_ref()
-                    .map(|v| keep.iter().map(|&i| v[i]).collect()),
-                confidence: c
-                    .confidence
-                    .as_ref()
-                    .map(|v| keep.iter().map(|&i| v[i]).collect()),
-                normals: c
-                    .normals
-                    .as_ref()
-                    .map(|v| keep.iter().map(|&i| v[i]).collect()),
-            };
-            assert_eq!(some, subset(&all));
+            assert_eq!(some, all.subset(&keep));
             assert!(read_ply_at(&path, &[]).unwrap().is_empty());
             let e = read_ply_at(&path, &[3, 2]).unwrap_err().to_string();
             assert!(e.contains("out of order"), "{e}");

@@ -47,25 +47,6 @@ pub struct Written {
     pub point_rows: Vec<usize>,
 }
 
-/// The points at `keep` (sorted indices) with their attributes.
-pub fn subset(cloud: &PointCloud, keep: &[usize]) -> PointCloud {
-    PointCloud {
-        points: keep.iter().map(|&i| cloud.points[i]).collect(),
-        colors: cloud
-            .colors
-            .as_ref()
-            .map(|c| keep.iter().map(|&i| c[i]).collect()),
-        confidence: cloud
-            .confidence
-            .as_ref()
-            .map(|c| keep.iter().map(|&i| c[i]).collect()),
-        normals: cloud
-            .normals
-            .as_ref()
-            .map(|c| keep.iter().map(|&i| c[i]).collect()),
-    }
-}
-
 /// One camera per used view, from the chunk where it is core, in scene order.
 pub fn final_cameras(
     req: &RunRequest,

@@ -80,7 +80,7 @@ impl RunCloud {
     /// The points at `keep` (ascending indices) with their attributes.
     pub fn at(&self, keep: &[usize]) -> Result<PointCloud, SlrfError> {
         let bands = match (&self.source, self.whole.get()) {
-            (Source::Memory(c), _) | (_, Some(c)) => return Ok(super::outputs::subset(c, keep)),
+            (Source::Memory(c), _) | (_, Some(c)) => return Ok(c.subset(keep)),
             (Source::Bands(b), None) => b,
         };
         let mut parts = Vec::with_capacity(bands.len());
