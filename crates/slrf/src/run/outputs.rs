@@ -354,8 +354,8 @@ pub fn run_heights(req: &RunRequest) -> Heights {
 
 /// `points.copc.laz` of a georeferenced run, put together from the COPC part tasks' files when
 /// the cloud is the fusion bands' and they are all there, else written from the cloud in UTM
-/// (`utm`: as written to points.laz; converted and kept here when not at hand): the same bytes. One that cannot be
-/// written is a note: `geoff3d export copc` can make it again.
+/// (`utm`: as written to points.laz; converted and kept here when not at hand): the same
+/// bytes. One that cannot be written is a note: `geoff3d export copc` can make it again.
 pub fn write_copc(
     req: &RunRequest,
     fused: &FusedCloud,

@@ -1,8 +1,8 @@
 //! The fused cloud of a run as its outputs read it: held in memory (fused in this process),
 //! or the fusion bands' clouds on disk, of which the outputs put together from the bands'
 //! files need only the points at some indices (the COLMAP subsample, the DSM's ground
-//! height). The whole cloud is read from the bands only when an output must be written from
-//! it (a band's part lost, a `--max-points` cap), and then once.
+//! height, the points a `--max-points` cap keeps). The whole cloud is read from the bands only
+//! when an output must be written from it (a band's part lost), and then once.
 
 use crate::error::SlrfError;
 use crate::maps::FusedPoints;
