@@ -303,11 +303,40 @@ pub fn enu_to_utm(
 }
 
 /// The smallest and largest coordinate on each axis.
-pub(crate) type Extent = [[f64; 3]; 2];
+pub type Extent = [[f64; 3]; 2];
+
+/// The extent of nothing: widening it by any extent gives that extent.
+pub const EMPTY_EXTENT: Extent = [[f64::INFINITY; 3], [f64::NEG_INFINITY; 3]];
 
 /// Points per task of the extent's parallel fold (fixed: min and max do not round, so the
 /// result is the same for any split anyway).
 const EXTENT_CHUNK: usize = 64 * 1024;
+
+/// The extent holding both `a` and `b`.
+pub fn widen_extent(a: &Extent, b: &Extent) -> Extent {
+    [
+        std::array::from_fn(|k| a[0][k].min(b[0][k])),
+        std::array::from_fn(|k| a[1][k].max(b[1][k])),
+    ]
+}
+
+/// The points' extent, in parallel; `None` when a coordinate is not finite.
+pub fn finite_extent(points: &[[f64; 3]]) -> Option<Extent> {
+    let extent_of = |part: &[[f64; 3]]| -> Option<Extent> {
+        let mut e = EMPTY_EXTENT;
+        for p in part {
+            if !p.iter().all(|c| c.is_finite()) {
+                return None;
+            }
+            e = widen_extent(&e, &[*p, *p]);
+        }
+        Some(e)
+    };
+    points
+        .par_chunks(EXTENT_CHUNK)
+        .map(extent_of)
+        .reduce(|| Some(EMPTY_EXTENT), |a, b| Some(widen_extent(&a?, &b?)))
+}
 
 /// Refuses what LAS cannot store: a colour list of another length, non-finite coordinates.
 /// Returns the points' extent, found in the same parallel pass.
@@ -324,33 +353,14 @@ pub(crate) fn refuse_unstorable(
             ));
         }
     }
-    const EMPTY: Extent = [[f64::INFINITY; 3], [f64::NEG_INFINITY; 3]];
-    // `None`: a part holds a non-finite coordinate.
-    let extent_of = |part: &[[f64; 3]]| -> Option<Extent> {
-        let mut e = EMPTY;
-        for p in part {
-            if !p.iter().all(|c| c.is_finite()) {
-                return None;
-            }
-            for k in 0..3 {
-                e[0][k] = e[0][k].min(p[k]);
-                e[1][k] = e[1][k].max(p[k]);
-            }
-        }
-        Some(e)
-    };
-    let widen = |a: Option<Extent>, b: Option<Extent>| -> Option<Extent> {
-        let (a, b) = (a?, b?);
-        Some([
-            std::array::from_fn(|k| a[0][k].min(b[0][k])),
-            std::array::from_fn(|k| a[1][k].max(b[1][k])),
-        ])
-    };
-    points
-        .par_chunks(EXTENT_CHUNK)
-        .map(extent_of)
-        .reduce(|| Some(EMPTY), widen)
+    finite_extent(points)
         .ok_or_else(|| IoError::format(path, "LAS cannot store non-finite coordinates"))
+}
+
+/// A coordinate in units of [`LAS_SCALE`] about `offset`, rounded as the `las` crate's
+/// transform rounds (every writer here stores coordinates this way).
+pub(crate) fn scaled(v: f64, offset: f64) -> f64 {
+    ((v - offset) / LAS_SCALE).round()
 }
 
 /// The LAS offsets of a cloud of finite points with `extent` ([`refuse_unstorable`]) stored at
@@ -395,7 +405,7 @@ fn las_records(
     for (i, (record, p)) in out.chunks_exact_mut(len).zip(points).enumerate() {
         for k in 0..3 {
             // In range: `las_offsets` refused extents an i32 cannot hold.
-            let q = ((p[k] - offsets[k]) / LAS_SCALE).round() as i32;
+            let q = scaled(p[k], offsets[k]) as i32;
             record[4 * k..4 * k + 4].copy_from_slice(&q.to_le_bytes());
         }
         // Intensity, the two flag bytes, scan angle, user data, point source: zero.

@@ -39,6 +39,17 @@ struct Bucket {
     count: u64,
 }
 
+/// One point's record (`record`: [`POINT_LEN`] bytes), as [`write_bucketed`] encodes it.
+fn decode_point(record: &[u8]) -> BucketPoint {
+    let le = |at: usize, n: usize| &record[at..at + n];
+    let f64_at = |at| f64::from_le_bytes(le(at, 8).try_into().expect("8 bytes"));
+    BucketPoint {
+        local: u32::from_le_bytes(le(0, 4).try_into().expect("4 bytes")),
+        xyz: [f64_at(4), f64_at(12), f64_at(20)],
+        rgb: le(28, 3).try_into().expect("3 bytes"),
+    }
+}
+
 fn bucket_of(p: &[f64; 3], edge: f64) -> (i64, i64) {
     ((p[1] / edge).floor() as i64, (p[0] / edge).floor() as i64)
 }
@@ -220,13 +231,12 @@ impl BucketFile {
         let mut reader = std::io::BufReader::new(file);
         let mut block = vec![0u8; RECORDS_PER_BATCH * POINT_LEN];
         let mut left = self.points as usize;
-        let f64_at = |r: &[u8], at: usize| f64::from_le_bytes(r[at..at + 8].try_into().expect("8"));
         while left > 0 {
             let n = left.min(RECORDS_PER_BATCH);
             let bytes = &mut block[..n * POINT_LEN];
             reader.read_exact(bytes).map_err(io)?;
             for r in bytes.chunks_exact(POINT_LEN) {
-                f(&[f64_at(r, 4), f64_at(r, 12), f64_at(r, 20)]);
+                f(&decode_point(r).xyz);
             }
             left -= n;
         }
@@ -261,14 +271,7 @@ impl BucketFile {
                 .map_err(io)?;
             buf.resize(count as usize * POINT_LEN, 0);
             f.read_exact(&mut buf).map_err(io)?;
-            let mut r = ByteReader::new(&self.path, &buf);
-            for _ in 0..count {
-                out.push(BucketPoint {
-                    local: r.u32()?,
-                    xyz: [r.f64()?, r.f64()?, r.f64()?],
-                    rgb: r.take()?,
-                });
-            }
+            out.extend(buf.chunks_exact(POINT_LEN).map(decode_point));
         }
         Ok(out)
     }

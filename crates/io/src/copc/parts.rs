@@ -72,30 +72,28 @@ impl CopcFrame {
             ));
         }
         let offsets = las_offsets(path, &extent)?;
-        let mut frame = CopcFrame {
+        // Storing rounds monotonically, so the stored extent is the extent's ends stored.
+        let bounds = extent.map(|p| stored(&offsets, quantise(&offsets, &p)));
+        let cube = Cube::around(bounds[0], bounds[1]);
+        Ok(CopcFrame {
             points,
             has_color,
             offsets,
-            bounds: extent,
-            cube: Cube::around(extent[0], extent[1]),
-            deepest: 0,
-        };
-        // Storing rounds monotonically, so the stored extent is the extent's ends stored.
-        frame.bounds = extent.map(|p| frame.stored(frame.quantise(&p)));
-        frame.cube = Cube::around(frame.bounds[0], frame.bounds[1]);
-        frame.deepest = octree::deepest_level(&frame.cube, LAS_SCALE);
-        Ok(frame)
+            bounds,
+            cube,
+            deepest: octree::deepest_level(&cube, LAS_SCALE),
+        })
     }
 
     /// A point's stored coordinates (units of [`LAS_SCALE`] about the offsets).
     pub fn quantise(&self, p: &[f64; 3]) -> [i32; 3] {
-        std::array::from_fn(|k| ((p[k] - self.offsets[k]) / LAS_SCALE).round() as i32)
+        quantise(&self.offsets, p)
     }
 
     /// The coordinates a reader decodes from `q`; the octree is built on these, so the
     /// nodes hold the points a reader sees, not the unrounded ones.
     pub fn stored(&self, q: [i32; 3]) -> [f64; 3] {
-        std::array::from_fn(|k| self.offsets[k] + f64::from(q[k]) * LAS_SCALE)
+        stored(&self.offsets, q)
     }
 
     /// The file's header and VLRs.
@@ -155,6 +153,15 @@ impl CopcFrame {
             [lo, hi]
         })
     }
+}
+
+fn quantise(offsets: &[f64; 3], p: &[f64; 3]) -> [i32; 3] {
+    // In range: `las_offsets` refused extents an i32 cannot hold.
+    std::array::from_fn(|k| crate::las::scaled(p[k], offsets[k]) as i32)
+}
+
+fn stored(offsets: &[f64; 3], q: [i32; 3]) -> [f64; 3] {
+    std::array::from_fn(|k| offsets[k] + f64::from(q[k]) * LAS_SCALE)
 }
 
 /// A point as stored: its quantised coordinates and colour (zero without colours).

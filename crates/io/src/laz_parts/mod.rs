@@ -95,7 +95,7 @@ pub fn chunk_ranges(segments: &[usize]) -> Vec<Range<usize>> {
 fn quantise(p: &[f64; 3], offsets: &[f64; 3]) -> Option<[i32; 3]> {
     let mut q = [0i32; 3];
     for k in 0..3 {
-        let v = ((p[k] - offsets[k]) / LAS_SCALE).round();
+        let v = crate::las::scaled(p[k], offsets[k]);
         if !(v.abs() <= i32::MAX as f64) {
             return None;
         }

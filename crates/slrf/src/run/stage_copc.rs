@@ -18,6 +18,7 @@ use geoff3d_io::copc::{
     assemble_copc, gather_columns, plan_columns, read_part, write_bucketed, write_part, BucketFile,
     CopcFrame, PartFile,
 };
+use geoff3d_io::las::{finite_extent, widen_extent, EMPTY_EXTENT};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
@@ -31,17 +32,6 @@ pub struct BandPoints {
     /// The smallest and largest UTM coordinate of the band's points on each axis.
     pub extent: [[f64; 3]; 2],
     pub colors: bool,
-}
-
-/// The smallest and largest coordinate on each axis of nothing yet.
-const EMPTY_EXTENT: [[f64; 3]; 2] = [[f64::INFINITY; 3], [f64::NEG_INFINITY; 3]];
-
-/// Widens `extent` to hold `other`.
-fn widen(extent: &mut [[f64; 3]; 2], other: &[[f64; 3]; 2]) {
-    for (k, (lo, hi)) in other[0].iter().zip(&other[1]).enumerate() {
-        extent[0][k] = extent[0][k].min(*lo);
-        extent[1][k] = extent[1][k].max(*hi);
-    }
 }
 
 fn buckets_path(out: &Path, b: usize) -> PathBuf {
@@ -64,13 +54,9 @@ pub(super) fn write_band_points(
     if !req.settings.copc || utm.is_empty() {
         return Ok(None);
     }
-    let mut extent = EMPTY_EXTENT;
-    for p in utm {
-        if !p.iter().all(|v| v.is_finite()) {
-            return Ok(None);
-        }
-        widen(&mut extent, &[*p, *p]);
-    }
+    let Some(extent) = finite_extent(utm) else {
+        return Ok(None);
+    };
     let colors = fused.cloud.colors.as_deref();
     write_bucketed(&buckets_path(req.out, b), utm, colors, BUCKET_EDGE_M)?;
     Ok(Some(BandPoints {
@@ -89,19 +75,74 @@ pub struct BucketedCloud {
 /// The bucketed files of `records`' bands, when every band holding points kept them and its
 /// file holds as many as it fused.
 pub(super) fn bucketed_cloud(out: &Path, records: &[BandRecord]) -> Option<BucketedCloud> {
-    let mut files = Vec::new();
+    let kept = kept_points(records).ok()?;
+    let files = kept
+        .sources
+        .iter()
+        .map(|&(b, points)| {
+            open_checked(out, b, points)
+                .ok()
+                .map(|_| buckets_path(out, b))
+        })
+        .collect::<Option<Vec<_>>>()?;
+    (!files.is_empty()).then_some(BucketedCloud {
+        files,
+        extent: kept.extent,
+    })
+}
+
+/// What the bands kept for the COPC file, together.
+struct KeptPoints {
+    /// The bands holding points, with their counts: their bucketed files are the cloud's.
+    sources: Vec<(usize, u64)>,
+    extent: [[f64; 3]; 2],
+    points: u64,
+    colors: bool,
+}
+
+/// The union of what `records`' bands kept, refused when a band holding points kept none.
+fn kept_points(records: &[BandRecord]) -> Result<KeptPoints, NoParts> {
     let mut extent = EMPTY_EXTENT;
-    for (b, r) in records.iter().enumerate().filter(|(_, r)| r.points() > 0) {
-        let kept = r.copc.as_ref()?;
-        let path = buckets_path(out, b);
-        let file = BucketFile::open(&path).ok()?;
-        if file.points != r.points() as u64 {
-            return None;
+    let mut colors = None;
+    let mut points = 0u64;
+    let mut sources = Vec::new();
+    for (b, r) in records.iter().enumerate() {
+        let Some(kept) = &r.copc else {
+            if r.points() == 0 {
+                continue;
+            }
+            return Err(NoParts::NotWanted(format!(
+                "band {b} kept no points for them (a local scene, or points LAS cannot store)"
+            )));
+        };
+        if colors.is_some_and(|c| c != kept.colors) {
+            return Err(NoParts::Unusable("bands with and without colours".into()));
         }
-        widen(&mut extent, &kept.extent);
-        files.push(path);
+        colors = Some(kept.colors);
+        points += r.points() as u64;
+        sources.push((b, r.points() as u64));
+        extent = widen_extent(&extent, &kept.extent);
     }
-    (!files.is_empty()).then_some(BucketedCloud { files, extent })
+    Ok(KeptPoints {
+        sources,
+        extent,
+        points,
+        colors: colors.unwrap_or(false),
+    })
+}
+
+/// Band `b`'s bucketed file, refused when it does not hold the `points` its band recorded.
+fn open_checked(out: &Path, b: usize, points: u64) -> Result<BucketFile, SlrfError> {
+    let file = BucketFile::open(&buckets_path(out, b))?;
+    if file.points != points {
+        return Err(SlrfError::Run(format!(
+            "{}: {} points, band {b} recorded {points}; fuse the band again \
+             (`geoff3d run fuse`)",
+            file.path().display(),
+            file.points
+        )));
+    }
+    Ok(file)
 }
 
 /// What every part and the finish agree on.
@@ -139,32 +180,12 @@ fn copc_plan(req: &RunRequest, plan: &BandPlan) -> Result<CopcPlan, NoParts> {
         };
         records.push(r);
     }
-    let mut extent = EMPTY_EXTENT;
-    let mut colors = None;
-    let mut points = 0u64;
-    let mut sources = Vec::new();
-    for (b, r) in records.iter().enumerate() {
-        let Some(kept) = &r.copc else {
-            if r.points() == 0 {
-                continue;
-            }
-            return Err(NoParts::NotWanted(format!(
-                "band {b} kept no points for them (a local scene, or points LAS cannot store)"
-            )));
-        };
-        if colors.is_some_and(|c| c != kept.colors) {
-            return Err(NoParts::Unusable("bands with and without colours".into()));
-        }
-        colors = Some(kept.colors);
-        points += r.points() as u64;
-        sources.push((b, r.points() as u64));
-        widen(&mut extent, &kept.extent);
-    }
+    let kept = kept_points(&records)?;
     let frame = CopcFrame::new(
         &req.out.join(COPC_FILE),
-        extent,
-        points,
-        colors.unwrap_or(false),
+        kept.extent,
+        kept.points,
+        kept.colors,
     )
     .map_err(|e| NoParts::Unusable(e.to_string()))?;
     let parts = plan.bands.len();
@@ -181,7 +202,7 @@ fn copc_plan(req: &RunRequest, plan: &BandPlan) -> Result<CopcPlan, NoParts> {
         split,
         parts,
         key,
-        sources,
+        sources: kept.sources,
     })
 }
 
@@ -190,18 +211,7 @@ fn copc_plan(req: &RunRequest, plan: &BandPlan) -> Result<CopcPlan, NoParts> {
 fn bucket_files(req: &RunRequest, cp: &CopcPlan) -> Result<Vec<BucketFile>, SlrfError> {
     cp.sources
         .iter()
-        .map(|&(b, points)| {
-            let file = BucketFile::open(&buckets_path(req.out, b))?;
-            if file.points != points {
-                return Err(SlrfError::Run(format!(
-                    "{}: {} points, band {b} recorded {points}; fuse the band again \
-                     (`geoff3d run fuse`)",
-                    file.path().display(),
-                    file.points
-                )));
-            }
-            Ok(file)
-        })
+        .map(|&(b, points)| open_checked(req.out, b, points))
         .collect()
 }
 
