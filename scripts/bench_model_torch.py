@@ -1,11 +1,12 @@
-"""One case of the reference PyTorch Pi3 / Pi3X timing, for scripts/bench_model_vs_torch.sh.
+"""One case of the reference PyTorch Pi3 / Pi3X / VGGT timing, for scripts/bench_model_vs_torch.sh.
 
-    python bench_model_torch.py CASE PI3_SOURCE_DIR [--weights FILE] [--save-weights FILE]
+    python bench_model_torch.py CASE SOURCE_DIR [--weights FILE] [--save-weights FILE]
 
-CASE is `<pi3|pi3x>_n<N>[_priors][_<H>x<W>]` (as the port's bench_model example), or
+CASE is `<pi3|pi3x|vggt>_n<N>[_priors][_<H>x<W>]` (as the port's bench_model example), or
 `attn_global_30x518x392` (one global decoder attention of a 30-view 518x392 chunk on 2,048 query
 rows, the reference's own attention code path). The model is the official constructor
-(`Pi3()`, `Pi3X(use_multimodal=True)`) of the reference source; with --weights its state dict is
+(`Pi3()`, `Pi3X(use_multimodal=True)`, `VGGT()`) of the reference source (SOURCE_DIR holds the
+`pi3/` or the `vggt/` package); with --weights its state dict is
 then loaded from that safetensors file, as a user runs a released checkpoint. --save-weights
 writes the random-initialised state dict (float32) and exits, to give both runtimes the same
 checkpoint. Prints one JSON line: median and individual forward seconds and peak RSS.
@@ -129,8 +130,12 @@ def main():
         from pi3.models.pi3x import Pi3X
 
         model = Pi3X(use_multimodal=True)
+    elif variant == "vggt":
+        from vggt.models.vggt import VGGT
+
+        model = VGGT()
     else:
-        sys.exit(f"unknown variant {variant!r} (pi3, pi3x)")
+        sys.exit(f"unknown variant {variant!r} (pi3, pi3x, vggt)")
     model.eval()
     if a.save_weights:
         from safetensors.torch import save_file

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The port against the reference PyTorch Pi3 / Pi3X, case by case, in one run on one machine
+# The port against the reference PyTorch Pi3 / Pi3X / VGGT, case by case, in one run on one machine
 # (see docs/benchmarks-model.md). For each variant the reference's random-initialised state
 # dict is written once as a safetensors checkpoint, and both runtimes load that same file;
 # each case then runs in a fresh process per runtime (reference first, port right after), so
@@ -11,6 +11,8 @@
 # Environment:
 #   BENCH_DIR    scratch folder: venv, reference source, checkpoints (default target/bench-torch)
 #   PI3_SOURCE   a checkout of github.com/yyfz/Pi3 at 9fa3ddb (default: cloned into BENCH_DIR)
+#   VGGT_SOURCE  a checkout of github.com/facebookresearch/vggt (default: cloned into BENCH_DIR,
+#                without its example images and videos)
 #   THREADS      threads for both runtimes (default 2)
 #   PAIRS        alternating reference/port runs per case (default 2)
 # Needs python3 with venv, git and network access on the first run (PyPI, GitHub).
@@ -25,7 +27,8 @@ bench_dir="$(cd "$bench_dir" && pwd)"
 
 cases=("$@")
 if [ ${#cases[@]} -eq 0 ]; then
-    cases=(pi3_n2 pi3_n4 pi3_n8 pi3x_n2 pi3x_n4 pi3x_n4_priors attn_global_30x518x392)
+    cases=(pi3_n2 pi3_n4 pi3_n8 pi3x_n2 pi3x_n4 pi3x_n4_priors vggt_n2 vggt_n4 vggt_n8
+        attn_global_30x518x392)
 fi
 
 venv="$bench_dir/venv"
@@ -36,11 +39,22 @@ if [ ! -x "$venv/bin/python" ] || ! "$venv/bin/python" -c "import torch, einops,
         huggingface_hub==2.7.0 pillow==13.0.0
 fi
 source_dir="${PI3_SOURCE:-$bench_dir/Pi3}"
-if [ ! -d "$source_dir/pi3" ]; then
+needs_pi3=false
+for case in "${cases[@]}"; do [[ "$case" == vggt* ]] || needs_pi3=true; done
+if $needs_pi3 && [ ! -d "$source_dir/pi3" ]; then
     echo "fetching the reference source (yyfz/Pi3 @ $ref_commit) into $source_dir" >&2
     git clone -q https://github.com/yyfz/Pi3 "$source_dir"
     git -C "$source_dir" checkout -q "$ref_commit"
 fi
+
+vggt_dir="${VGGT_SOURCE:-$bench_dir/vggt}"
+if [[ " ${cases[*]}" == *" vggt"* ]] && [ ! -d "$vggt_dir/vggt" ]; then
+    echo "fetching the VGGT reference source into $vggt_dir" >&2
+    git clone -q --depth 1 --filter=blob:none --sparse https://github.com/facebookresearch/vggt "$vggt_dir"
+    git -C "$vggt_dir" sparse-checkout set vggt
+fi
+# The reference source a case's network comes from.
+source_of() { if [[ "$1" == vggt* ]]; then echo "$vggt_dir"; else echo "$source_dir"; fi; }
 
 cargo build --release -p geoff3d-model --example bench_model >&2
 port="${CARGO_TARGET_DIR:-target}/release/examples/bench_model"
@@ -59,7 +73,7 @@ checkpoint() {
     local file="$bench_dir/$1.safetensors"
     if [ ! -f "$file" ]; then
         echo "writing the reference's random-initialised $1 state dict to $file" >&2
-        "$python" "$reference" "$1_n2" "$source_dir" --save-weights "$file" --threads "$threads" >&2
+        "$python" "$reference" "$1_n2" "$(source_of "$1")" --save-weights "$file" --threads "$threads" >&2
     fi
     echo "$file"
 }
@@ -85,7 +99,7 @@ for case in "${cases[@]}"; do
             port_s=$(sed -E 's/.*fused ([0-9.]+) s.*/\1/' <<<"$out")
         else
             weights=$(checkpoint "${case%%_n*}")
-            ref=$(reference_case "$case" "$source_dir" --weights "$weights" --threads "$threads")
+            ref=$(reference_case "$case" "$(source_of "$case")" --weights "$weights" --threads "$threads")
             out=$("$port" "$case" --weights "$weights")
             port_s=$(port_field "$out" "median")
         fi

@@ -223,6 +223,58 @@ fn network_predictor_runs_end_to_end_with_tiny_weights() {
 }
 
 #[test]
+fn vggt_runs_end_to_end_with_tiny_weights_and_full_sim3() {
+    let dir = tempfile::tempdir().unwrap();
+    let scene = dir.path().join("scene");
+    synth(&scene, 16, 112, 84);
+    let fixture = Path::new(env!("CARGO_MANIFEST_DIR")).join("../model/tests/fixtures/vggt_tiny");
+    let run = |out: &Path, extra: &[&str]| {
+        geoff3d()
+            .arg("reconstruct")
+            .arg(&scene)
+            .arg("--out")
+            .arg(out)
+            .args([
+                "--predictor",
+                "vggt",
+                "--max-views",
+                "10",
+                "--max-side",
+                "112",
+            ])
+            .arg("--weights")
+            .arg(fixture.join("weights.safetensors"))
+            .args(extra)
+            .output()
+            .unwrap()
+    };
+    let out = dir.path().join("rec");
+    let config = fixture.join("config.json");
+    let stdout = ok(&run(&out, &["--model-config", config.to_str().unwrap()]));
+    assert!(
+        stdout.contains("predictor vggt (network)") && stdout.contains("0 failed"),
+        "{stdout}"
+    );
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
+    // Full Sim(3) at every level unless --align says otherwise.
+    for level in ["leaf", "edge", "global"] {
+        assert_eq!(report["settings"][level], "sim3", "{}", report["settings"]);
+    }
+    let cams: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("cameras.json")).unwrap()).unwrap();
+    assert_eq!(cams["cameras"].as_array().unwrap().len(), 16);
+    // Without its config the small weights do not fit VGGT-1B, and the error says which flag
+    // fits them.
+    let failed = run(&dir.path().join("rec2"), &[]);
+    let err = String::from_utf8_lossy(&failed.stderr);
+    assert!(
+        !failed.status.success() && err.contains("--model-config"),
+        "{err}"
+    );
+}
+
+#[test]
 fn demo_runs_and_evaluates() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("demo");

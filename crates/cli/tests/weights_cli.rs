@@ -200,3 +200,46 @@ fn compare_passes_the_port_and_fails_other_weights() {
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("no_such_tensor"));
 }
+
+#[test]
+fn vggt_is_inspected_run_and_compared_like_the_pi3_family() {
+    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../model/tests/fixtures/vggt_tiny");
+    let inspect = |extra: &[&str]| {
+        let out = geoff3d()
+            .args(["weights", "inspect"])
+            .arg(dir.join("weights.safetensors"))
+            .args(extra)
+            .output()
+            .unwrap();
+        ok(&out)
+    };
+    let config = dir.join("config.json");
+    let text = inspect(&["--config", config.to_str().unwrap()]);
+    assert!(
+        text.contains("variant: vggt")
+            && text.contains("checked against: vggt_tiny")
+            && text.contains("missing: 0")
+            && text.contains("mis-shaped: 0")
+            && text.contains("unexpected: 0"),
+        "{text}"
+    );
+    // Detected without a config, and checked against the released VGGT-1B's sizes.
+    let text = inspect(&[]);
+    assert!(
+        text.contains("variant: vggt")
+            && text.contains("checked against: vggt")
+            && !text.contains("mis-shaped: 0"),
+        "{text}"
+    );
+    let tmp = tempfile::tempdir().unwrap();
+    let out_path = tmp.path().join("out.safetensors");
+    ok(&run_fixture(&dir, &out_path, &[]));
+    let compared = geoff3d()
+        .args(["weights", "compare"])
+        .arg(&out_path)
+        .arg(dir.join("outputs.safetensors"))
+        .output()
+        .unwrap();
+    let text = ok(&compared);
+    assert!(text.contains("tensors within 1.0e-4"), "{text}");
+}

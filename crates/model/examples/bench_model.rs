@@ -7,7 +7,8 @@
 //! cargo run --release -p geoff3d-model --example bench_model -- pi3_n2
 //! ```
 //!
-//! Cases: pi3_n2 pi3_n4 pi3_n8 pi3x_n2 pi3x_n4 pi3x_n4_priors pi3_tiny pi3x_tiny geoff3d_tiny.
+//! Cases: pi3_n2 pi3_n4 pi3_n8 pi3x_n2 pi3x_n4 pi3x_n4_priors pi3_tiny pi3x_tiny geoff3d_tiny,
+//! and VGGT's vggt_n2 vggt_n4 vggt_n8 vggt_tiny (images only, all heads but tracking).
 //! A full-size case takes `--weights FILE` to load a checkpoint instead of synthetic weights
 //! (`scripts/bench_model_vs_torch.sh` gives both runtimes the same file).
 //!
@@ -28,9 +29,11 @@
 
 use candle_core::{Device, Tensor};
 use geoff3d_model::attention::attention;
+use geoff3d_model::family::{load_any, AnyConfig, AnyNetwork};
 use geoff3d_model::params::{Params, SyntheticParams};
-use geoff3d_model::runner::{load_network_in, read_inputs};
-use geoff3d_model::{Inputs, ModelConfig, Network, Precision, Trace};
+use geoff3d_model::runner::read_inputs;
+use geoff3d_model::vggt::Vggt;
+use geoff3d_model::{Inputs, Network, Precision};
 use std::path::PathBuf;
 use std::time::Instant;
 
@@ -156,7 +159,7 @@ fn conv3x3_case([b, c, h, w]: [usize; 4], cout: usize) {
         x.apply_op3_no_bwd(
             &weight,
             &bias,
-            &geoff3d_model::conv3x3_cpu::Conv3x3Replicate,
+            &geoff3d_model::conv3x3_cpu::Conv3x3Cpu(geoff3d_model::conv3x3_cpu::Padding::Replicate),
         )
         .expect("conv3x3");
     });
@@ -257,16 +260,21 @@ fn main() {
         return;
     }
     let t0 = Instant::now();
-    let (net, inputs, runs): (Network, Inputs, usize) = if case.ends_with("_tiny") {
-        let dir = PathBuf::from(concat!(
-            env!("CARGO_MANIFEST_DIR"),
-            "/../../../shared/fixtures/model"
-        ))
-        .join(&case);
-        let cfg = ModelConfig::from_preset_or_file(dir.join("config.json").to_str().expect("path"))
+    let (net, inputs, runs): (AnyNetwork, Inputs, usize) = if case.ends_with("_tiny") {
+        // VGGT's fixture is the repository's own; the Pi3 family's are shared.
+        let root = if case.starts_with("vggt") {
+            concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures")
+        } else {
+            concat!(
+                env!("CARGO_MANIFEST_DIR"),
+                "/../../../shared/fixtures/model"
+            )
+        };
+        let dir = PathBuf::from(root).join(&case);
+        let cfg = AnyConfig::from_preset_or_file(dir.join("config.json").to_str().expect("path"))
             .expect("config");
-        let (net, _) = load_network_in(&cfg, &dir.join("weights.safetensors"), &dev, precision)
-            .expect("weights");
+        let (net, _) =
+            load_any(&cfg, &dir.join("weights.safetensors"), &dev, precision).expect("weights");
         (
             net,
             read_inputs(&dir.join("inputs.safetensors"), &dev).expect("inputs"),
@@ -287,20 +295,23 @@ fn main() {
                 None => panic!("unknown case suffix '{part}'"),
             }
         }
-        let cfg = ModelConfig::preset(variant).expect("preset");
+        let cfg = AnyConfig::preset(variant).expect("preset");
         let net = match &weights {
             // A real checkpoint file, as users run the released weights.
-            Some(file) => {
-                load_network_in(&cfg, file, &dev, precision)
-                    .expect("weights")
-                    .0
-            }
+            Some(file) => load_any(&cfg, file, &dev, precision).expect("weights").0,
             None => {
                 let mut src = SyntheticParams {
                     device: dev.clone(),
                 };
-                Network::load(&cfg, &mut Params::with_precision(&mut src, precision), &dev)
-                    .expect("build")
+                let mut p = Params::with_precision(&mut src, precision);
+                match &cfg {
+                    AnyConfig::Pi3(c) => {
+                        AnyNetwork::Pi3(Network::load(c, &mut p, &dev).expect("build"))
+                    }
+                    AnyConfig::Vggt(c) => {
+                        AnyNetwork::Vggt(Vggt::load(c, &mut p, &dev).expect("build"))
+                    }
+                }
             }
         };
         let mut inputs = Inputs::images_only(images(n, size, &dev));
@@ -313,7 +324,7 @@ fn main() {
     // A GPU runs kernels asynchronously: each timing ends when the device is done.
     let forward = || {
         let t = Instant::now();
-        net.forward(&inputs, &mut Trace::off()).expect("forward");
+        net.forward(&inputs).expect("forward");
         dev.synchronize().expect("synchronize");
         t.elapsed().as_secs_f64()
     };

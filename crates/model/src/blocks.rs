@@ -12,7 +12,7 @@ use crate::rope::Rope2d;
 use candle_core::{Module, Tensor};
 use std::sync::Arc;
 
-/// Pre-norm block: `x += ls1(attn(norm1(x)))`, `x += ls2(mlp(norm2(x)))`.
+/// Pre-norm block: `x += ls1(attn(norm1(x)))`, `x += ls2(mlp(norm2(x)))`, 2-D RoPE on q and k.
 pub struct RopeBlock {
     norm1: LayerNorm,
     qkv: Linear,
@@ -26,37 +26,76 @@ pub struct RopeBlock {
     heads: usize,
 }
 
+/// What distinguishes the reference's pre-norm blocks from one another.
+#[derive(Clone, Copy, Debug)]
+pub struct BlockOptions {
+    /// LayerNorms of q and k per head (eps [`QK_NORM_EPS`]).
+    pub qk_norm: bool,
+    /// LayerScale after the attention and the MLP.
+    pub layer_scale: bool,
+    /// eps of `norm1` and `norm2`.
+    pub norm_eps: f64,
+    /// The reference's attention registers its q/k norms before `proj` (VGGT) rather than
+    /// after it (Pi3): only the order in which the parameters are asked for, which the
+    /// state-dict manifests keep.
+    pub qk_norm_before_proj: bool,
+}
+
+impl BlockOptions {
+    /// Pi3's decoder blocks: q/k norms and LayerScale.
+    pub const PI3_DECODER: Self = Self {
+        qk_norm: true,
+        layer_scale: true,
+        norm_eps: LN_EPS,
+        qk_norm_before_proj: false,
+    };
+    /// Pi3's head decoders: neither.
+    pub const PI3_HEAD: Self = Self {
+        qk_norm: false,
+        layer_scale: false,
+        norm_eps: LN_EPS,
+        qk_norm_before_proj: false,
+    };
+}
+
 impl RopeBlock {
-    /// `qk_norm_and_ls`: the main decoder has q/k norms and LayerScale; head decoders have
-    /// neither.
     pub fn load(
         p: &mut Params,
         dim: usize,
         heads: usize,
         mlp_hidden: usize,
-        qk_norm_and_ls: bool,
+        options: BlockOptions,
     ) -> Result<Self> {
         let hd = dim / heads;
-        let norm1 = layer_norm(p, "norm1", dim, LN_EPS)?;
+        let norm1 = layer_norm(p, "norm1", dim, options.norm_eps)?;
         let mut a = p.pp("attn");
         let qkv = linear(&mut a, "qkv", dim, 3 * dim)?;
-        let proj = linear(&mut a, "proj", dim, dim)?;
-        let (q_norm, k_norm) = if qk_norm_and_ls {
-            (
-                Some(layer_norm(&mut a, "q_norm", hd, QK_NORM_EPS)?),
-                Some(layer_norm(&mut a, "k_norm", hd, QK_NORM_EPS)?),
-            )
-        } else {
-            (None, None)
+        let qk_norms = |a: &mut Params| -> Result<(Option<LayerNorm>, Option<LayerNorm>)> {
+            Ok(if options.qk_norm {
+                (
+                    Some(layer_norm(a, "q_norm", hd, QK_NORM_EPS)?),
+                    Some(layer_norm(a, "k_norm", hd, QK_NORM_EPS)?),
+                )
+            } else {
+                (None, None)
+            })
         };
-        let ls1 = if qk_norm_and_ls {
+        let (q_norm, k_norm, proj);
+        if options.qk_norm_before_proj {
+            (q_norm, k_norm) = qk_norms(&mut a)?;
+            proj = linear(&mut a, "proj", dim, dim)?;
+        } else {
+            proj = linear(&mut a, "proj", dim, dim)?;
+            (q_norm, k_norm) = qk_norms(&mut a)?;
+        }
+        let ls1 = if options.layer_scale {
             Some(LayerScale::load(p, "ls1", dim)?)
         } else {
             None
         };
-        let norm2 = layer_norm(p, "norm2", dim, LN_EPS)?;
+        let norm2 = layer_norm(p, "norm2", dim, options.norm_eps)?;
         let mlp = Mlp::load(p, "mlp", dim, mlp_hidden, dim)?;
-        let ls2 = if qk_norm_and_ls {
+        let ls2 = if options.layer_scale {
             Some(LayerScale::load(p, "ls2", dim)?)
         } else {
             None
@@ -77,13 +116,20 @@ impl RopeBlock {
 
     /// `x` (B, T, C) with RoPE tables for its T positions.
     pub fn forward(&self, x: &Tensor, rope: &Rope2d) -> Result<Tensor> {
+        self.forward_with(x, Some(rope))
+    }
+
+    /// `x` (B, T, C), with RoPE on q and k when `rope` is given (tables for the T positions).
+    pub fn forward_with(&self, x: &Tensor, rope: Option<&Rope2d>) -> Result<Tensor> {
         let (mut q, mut k, v) = split_qkv(&self.qkv.forward(&self.norm1.forward(x)?)?, self.heads)?;
         if let (Some(qn), Some(kn)) = (&self.q_norm, &self.k_norm) {
             q = qn.forward(&q)?;
             k = kn.forward(&k)?;
         }
-        let q = rope.apply(&q)?;
-        let k = rope.apply(&k)?;
+        if let Some(rope) = rope {
+            q = rope.apply(&q)?;
+            k = rope.apply(&k)?;
+        }
         let scale = 1.0 / (q.dim(3)? as f64).sqrt();
         let mut a = self
             .proj
@@ -120,7 +166,7 @@ impl HeadDecoder {
                 cfg.dim,
                 cfg.num_heads,
                 cfg.mlp_hidden,
-                false,
+                BlockOptions::PI3_HEAD,
             )?));
         }
         let linear_out = linear(p, "linear_out", cfg.dim, cfg.out_dim)?;

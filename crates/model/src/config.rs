@@ -58,6 +58,9 @@ pub struct EncoderConfig {
     pub pos_embed_grid: [usize; 2],
     #[serde(default = "default_in_chans")]
     pub in_chans: usize,
+    /// The checkpoint keeps DINOv2's `mask_token` (VGGT's does; it is unused at inference).
+    #[serde(default)]
+    pub mask_token: bool,
 }
 
 /// The patch embedding of the ray prior.
@@ -332,7 +335,8 @@ impl ModelConfig {
     }
 }
 
-fn vit_large(in_chans: usize) -> EncoderConfig {
+/// DINOv2 ViT-L/14 with 4 registers, as the released checkpoints build it.
+pub(crate) fn vit_large(in_chans: usize) -> EncoderConfig {
     EncoderConfig {
         embed_dim: 1024,
         depth: 24,
@@ -342,6 +346,7 @@ fn vit_large(in_chans: usize) -> EncoderConfig {
         patch_size: 14,
         pos_embed_grid: [37, 37],
         in_chans,
+        mask_token: false,
     }
 }
 

@@ -1,5 +1,6 @@
-//! The CPU kernel of [`crate::layers::Conv3x3`]: a 3×3 convolution with replicate padding as
-//! three accumulating matrix products over shifted views of the padded input, with no im2col.
+//! The CPU kernel of [`crate::layers::Conv3x3`]: a 3×3 convolution with replicate padding (the
+//! conv heads of Pi3X and GeoFF3D) or zero padding (VGGT's DPT heads) as three accumulating
+//! matrix products over shifted views of the padded input, with no im2col.
 //!
 //! One view's input is padded and turned channels-last, (H + 2, W + 2, C), in a reused buffer,
 //! and its output is computed on the padded width: H rows of W + 2 columns, the last two of
@@ -18,10 +19,19 @@ use crate::cpu_map::{contiguous_f32, gemm_parallelism};
 use candle_core::{CpuStorage, CustomOp3, Layout, Shape};
 use rayon::prelude::*;
 
-/// `conv3x3(x, weight) + bias` with replicate padding of one, as a candle op on the CPU:
+/// How the input is extended by one pixel on every side.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Padding {
+    /// Edge pixels repeated (PyTorch `padding_mode='replicate'`).
+    Replicate,
+    /// Zeros (PyTorch's default `padding=1`).
+    Zeros,
+}
+
+/// `conv3x3(x, weight) + bias` with padding of one, as a candle op on the CPU:
 /// x (B, C, H, W), weight (C_out, 9·C) in (ky, kx, c) order (see [`weight_taps_first`]), bias
 /// (C_out, 1) or (C_out); all f32 and contiguous. Output (B, C_out, H, W).
-pub struct Conv3x3Replicate;
+pub struct Conv3x3Cpu(pub Padding);
 
 /// A PyTorch conv weight (C_out, C, 3, 3) as the (C_out, 9·C) matrix of this kernel.
 pub fn weight_taps_first(w: &candle_core::Tensor) -> candle_core::Result<candle_core::Tensor> {
@@ -31,9 +41,12 @@ pub fn weight_taps_first(w: &candle_core::Tensor) -> candle_core::Result<candle_
         .reshape((cout, 9 * c))
 }
 
-impl CustomOp3 for Conv3x3Replicate {
+impl CustomOp3 for Conv3x3Cpu {
     fn name(&self) -> &'static str {
-        "conv3x3-replicate"
+        match self.0 {
+            Padding::Replicate => "conv3x3-replicate",
+            Padding::Zeros => "conv3x3-zeros",
+        }
     }
 
     fn cpu_fwd(
@@ -65,12 +78,19 @@ impl CustomOp3 for Conv3x3Replicate {
         let x = contiguous_f32(s1, l1, "conv3x3", "input")?;
         let weight = contiguous_f32(s2, l2, "conv3x3", "weight")?;
         let bias = contiguous_f32(s3, l3, "conv3x3", "bias")?;
-        let out = convolve(x, weight, bias, [b, c, h, w], cout);
+        let out = convolve(x, weight, bias, [b, c, h, w], cout, self.0);
         Ok((CpuStorage::F32(out), Shape::from((b, cout, h, w))))
     }
 }
 
-fn convolve(x: &[f32], weight: &[f32], bias: &[f32], dims: [usize; 4], cout: usize) -> Vec<f32> {
+fn convolve(
+    x: &[f32],
+    weight: &[f32],
+    bias: &[f32],
+    dims: [usize; 4],
+    cout: usize,
+    padding: Padding,
+) -> Vec<f32> {
     let [b, c, h, w] = dims;
     let pw = w + 2;
     let cols = h * pw;
@@ -84,7 +104,7 @@ fn convolve(x: &[f32], weight: &[f32], bias: &[f32], dims: [usize; 4], cout: usi
         .chunks_exact(c * h * w)
         .zip(out.chunks_exact_mut(cout * h * w))
     {
-        pad_replicate_channels_last(view, &mut padded[..(h + 2) * pw * c], c, h, w);
+        pad_channels_last(view, &mut padded[..(h + 2) * pw * c], [c, h, w], padding);
         for (row, &bv) in grid.chunks_exact_mut(cols).zip(bias) {
             row.fill(bv);
         }
@@ -129,19 +149,26 @@ fn convolve(x: &[f32], weight: &[f32], bias: &[f32], dims: [usize; 4], cout: usi
     out
 }
 
-/// One view (C, H, W) into `padded` (H + 2, W + 2, C), edges repeated (PyTorch
-/// `padding_mode='replicate'`).
-fn pad_replicate_channels_last(view: &[f32], padded: &mut [f32], c: usize, h: usize, w: usize) {
+/// One view (C, H, W) into `padded` (H + 2, W + 2, C), its border by `padding`.
+fn pad_channels_last(view: &[f32], padded: &mut [f32], [c, h, w]: [usize; 3], padding: Padding) {
     let pw = w + 2;
     padded
         .par_chunks_exact_mut(pw * c)
         .enumerate()
         .for_each(|(py, dst_row)| {
+            let outside_rows = py == 0 || py == h + 1;
+            if padding == Padding::Zeros && outside_rows {
+                dst_row.fill(0.0);
+                return;
+            }
             let y = py.saturating_sub(1).min(h - 1);
             for ci in 0..c {
                 let src_row = &view[(ci * h + y) * w..(ci * h + y + 1) * w];
                 for (px, dst) in dst_row.chunks_exact_mut(c).enumerate() {
-                    dst[ci] = src_row[px.saturating_sub(1).min(w - 1)];
+                    dst[ci] = match padding {
+                        Padding::Zeros if px == 0 || px == w + 1 => 0.0,
+                        _ => src_row[px.saturating_sub(1).min(w - 1)],
+                    };
                 }
             }
         });
@@ -152,9 +179,20 @@ mod tests {
     use super::*;
 
     /// The convolution written out term by term, in f64.
-    fn direct(x: &[f32], weight: &[f32], bias: &[f32], dims: [usize; 4], cout: usize) -> Vec<f64> {
+    fn direct(
+        x: &[f32],
+        weight: &[f32],
+        bias: &[f32],
+        dims: [usize; 4],
+        cout: usize,
+        padding: Padding,
+    ) -> Vec<f64> {
         let [b, c, h, w] = dims;
         let at = |v: usize, ci: usize, y: isize, xx: isize| {
+            let outside = y < 0 || xx < 0 || y >= h as isize || xx >= w as isize;
+            if padding == Padding::Zeros && outside {
+                return 0.0;
+            }
             let y = y.clamp(0, h as isize - 1) as usize;
             let xx = xx.clamp(0, w as isize - 1) as usize;
             x[((v * c + ci) * h + y) * w + xx] as f64
@@ -194,11 +232,15 @@ mod tests {
 
     #[test]
     fn equals_the_direct_sum_on_odd_shapes() {
-        for (dims, cout) in [
-            ([2, 3, 5, 7], 4),
-            ([1, 1, 1, 1], 1),
-            ([3, 5, 1, 6], 2),
-            ([1, 2, 9, 1], 3),
+        for (dims, cout, padding) in [
+            ([2, 3, 5, 7], 4, Padding::Replicate),
+            ([1, 1, 1, 1], 1, Padding::Replicate),
+            ([3, 5, 1, 6], 2, Padding::Replicate),
+            ([1, 2, 9, 1], 3, Padding::Replicate),
+            ([2, 3, 5, 7], 4, Padding::Zeros),
+            ([1, 1, 1, 1], 1, Padding::Zeros),
+            ([3, 5, 1, 6], 2, Padding::Zeros),
+            ([1, 2, 9, 1], 3, Padding::Zeros),
         ] {
             let [b, c, h, w] = dims;
             let x = values(b * c * h * w, 0.1);
@@ -216,13 +258,13 @@ mod tests {
                 .unwrap()
                 .to_vec1()
                 .unwrap();
-            let got = convolve(&x, &taps_first, &bias, dims, cout);
-            let want = direct(&x, &weight, &bias, dims, cout);
+            let got = convolve(&x, &taps_first, &bias, dims, cout, padding);
+            let want = direct(&x, &weight, &bias, dims, cout, padding);
             assert_eq!(got.len(), want.len());
             for (i, (g, e)) in got.iter().zip(&want).enumerate() {
                 assert!(
                     (*g as f64 - e).abs() <= 1e-5 * (1.0 + e.abs()),
-                    "{dims:?} → {cout}: element {i}: {g} vs {e}"
+                    "{dims:?} → {cout} ({padding:?}): element {i}: {g} vs {e}"
                 );
             }
         }

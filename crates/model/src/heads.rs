@@ -5,7 +5,7 @@
 use crate::config::{CameraHeadConfig, ConvHeadConfig};
 use crate::error::Result;
 use crate::layers::{
-    conv2d, group_norm, linear, Conv2d, Conv3x3, ConvTranspose2x2, GroupNorm, Linear,
+    conv2d, group_norm, linear, Conv2d, Conv3x3, ConvTransposeStrided, GroupNorm, Linear,
 };
 use crate::params::Params;
 use crate::recompute::{run_block, RecomputedGrads};
@@ -98,7 +98,7 @@ impl ResidualConvBlock {
 }
 
 struct UpsampleStage {
-    up: ConvTranspose2x2,
+    up: ConvTransposeStrided,
     conv: Conv3x3,
     res: Vec<Arc<ResidualConvBlock>>,
 }
@@ -138,7 +138,7 @@ impl ConvHead {
         for (i, &cout) in cfg.dim_upsample.iter().enumerate() {
             let mut st = s.pp("upsample_blocks").into_pp(i);
             let mut first = st.pp(0);
-            let up = ConvTranspose2x2::load(&mut first, "0", cin + 2, cout)?;
+            let up = ConvTransposeStrided::load(&mut first, "0", cin + 2, cout, 2)?;
             let conv = Conv3x3::load(&mut first, "1", cout, cout)?;
             let mut res = Vec::new();
             for r in 0..cfg.num_res_blocks {

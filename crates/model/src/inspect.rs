@@ -3,6 +3,7 @@
 
 use crate::config::{ModelConfig, Variant};
 use crate::error::Result;
+use crate::family::AnyConfig;
 use crate::network::Network;
 use crate::params::{Params, ShapeRecorder, TensorEntry, WeightFile};
 use candle_core::Device;
@@ -18,7 +19,15 @@ pub fn parameter_manifest(cfg: &ModelConfig) -> Result<Vec<(String, Vec<usize>)>
     Ok(rec.entries)
 }
 
-/// The variant a checkpoint's keys belong to.
+/// The network a checkpoint's keys belong to: `pi3`, `pi3x`, `geoff3d` or `vggt`.
+pub fn detect_network(entries: &[TensorEntry]) -> Option<&'static str> {
+    if entries.iter().any(|e| e.name == "aggregator.camera_token") {
+        return Some("vggt");
+    }
+    detect_variant(entries).map(Variant::name)
+}
+
+/// The Pi3-family variant a checkpoint's keys belong to.
 pub fn detect_variant(entries: &[TensorEntry]) -> Option<Variant> {
     let has = |k: &str| entries.iter().any(|e| e.name == k);
     if has("world_translation_encoder.net.0.weight") {
@@ -35,7 +44,8 @@ pub fn detect_variant(entries: &[TensorEntry]) -> Option<Variant> {
 use crate::params::is_buffer;
 
 pub struct InspectReport {
-    pub variant: Option<Variant>,
+    /// `pi3`, `pi3x`, `geoff3d` or `vggt`.
+    pub network: Option<&'static str>,
     pub tensors: usize,
     /// Values of all parameters (buffers excluded).
     pub parameters: usize,
@@ -49,11 +59,12 @@ pub struct InspectReport {
 }
 
 /// Inspect a checkpoint; keys are checked against `cfg`, or against the full preset of the
-/// detected variant when no config is given.
-pub fn inspect(path: &Path, cfg: Option<&ModelConfig>) -> Result<InspectReport> {
+/// detected network when no config is given. A VGGT checkpoint's tracking head, which is not
+/// built, is not counted as unexpected.
+pub fn inspect(path: &Path, cfg: Option<&AnyConfig>) -> Result<InspectReport> {
     let file = WeightFile::open(path)?;
     let entries = file.entries();
-    let variant = detect_variant(entries);
+    let network = detect_network(entries);
     let mut dtypes = BTreeMap::new();
     for e in entries {
         *dtypes
@@ -65,18 +76,18 @@ pub fn inspect(path: &Path, cfg: Option<&ModelConfig>) -> Result<InspectReport> 
         .filter(|e| !is_buffer(&e.name))
         .map(|e| e.shape.iter().product::<usize>())
         .sum();
-    let reference = match (cfg, variant) {
+    let reference = match (cfg, network) {
         (Some(c), _) => Some(c.clone()),
-        (None, Some(v)) => ModelConfig::preset(v.name()),
+        (None, Some(name)) => AnyConfig::preset(name),
         (None, None) => None,
     };
     let (mut missing, mut mismatched, mut unexpected) = (Vec::new(), Vec::new(), Vec::new());
     let config_name = reference
         .as_ref()
-        .map(|c| c.model.clone())
+        .map(|c| c.model_name().to_string())
         .unwrap_or_else(|| "none (variant not recognised)".into());
     if let Some(c) = &reference {
-        let want = parameter_manifest(c)?;
+        let want = c.manifest()?;
         let have: HashMap<&str, &TensorEntry> =
             entries.iter().map(|e| (e.name.as_str(), e)).collect();
         for (name, shape) in &want {
@@ -90,14 +101,17 @@ pub fn inspect(path: &Path, cfg: Option<&ModelConfig>) -> Result<InspectReport> 
         }
         let wanted: std::collections::HashSet<&str> =
             want.iter().map(|(n, _)| n.as_str()).collect();
+        let not_built = |name: &str| {
+            matches!(c, AnyConfig::Vggt(_)) && crate::family::is_vggt_tracking_key(name)
+        };
         unexpected = entries
             .iter()
-            .filter(|e| !wanted.contains(e.name.as_str()))
+            .filter(|e| !wanted.contains(e.name.as_str()) && !not_built(&e.name))
             .map(|e| e.name.clone())
             .collect();
     }
     Ok(InspectReport {
-        variant,
+        network,
         tensors: entries.len(),
         parameters,
         dtypes,

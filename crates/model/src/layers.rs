@@ -10,6 +10,7 @@ use candle_core::{Module, Tensor};
 pub use candle_nn::{Conv2d, GroupNorm};
 
 use crate::autograd::needs_grad;
+pub use crate::conv3x3_cpu::Padding;
 
 /// A linear layer `x·Wᵀ + b` whose product runs in the network's [`Precision`]: on the CPU one
 /// fused product ([`crate::linear_cpu`]) between the format's roundings of its input and
@@ -140,11 +141,23 @@ pub fn conv2d(
     k: usize,
     stride: usize,
 ) -> Result<Conv2d> {
+    conv2d_padded(p, name, [cin, cout, k], stride, 0)
+}
+
+/// A Conv2d with bias, zero padding `pad` and stride `stride` (VGGT's stride-2 3×3 reduction).
+pub fn conv2d_padded(
+    p: &mut Params,
+    name: &str,
+    [cin, cout, k]: [usize; 3],
+    stride: usize,
+    pad: usize,
+) -> Result<Conv2d> {
     let mut s = p.pp(name);
     let w = s.get("weight", &[cout, cin, k, k])?;
     let b = s.get("bias", &[cout])?;
     let cfg = candle_nn::Conv2dConfig {
         stride,
+        padding: pad,
         ..Default::default()
     };
     Ok(Conv2d::new(w, Some(b), cfg))
@@ -192,9 +205,9 @@ impl LayerScale {
 /// convolved in bands of rows instead of one multi-GB column matrix.
 const COLUMN_BUDGET: usize = 16 << 20;
 
-/// A 3×3 convolution with bias and replicate padding (PyTorch `padding_mode='replicate'`).
-/// On the CPU it is [`crate::conv3x3_cpu`]'s three shifted products; elsewhere it is computed as
-/// one matrix product per block of rows: the nine shifted copies of the padded
+/// A 3×3 convolution (stride 1, padding 1: replicate, PyTorch `padding_mode='replicate'`, or
+/// zeros). On the CPU it is [`crate::conv3x3_cpu`]'s three shifted products; elsewhere it is
+/// computed as one matrix product per block of rows: the nine shifted copies of the padded
 /// input are stacked into (C·9, rows·W) columns in the (c, ky, kx) order of the PyTorch weight.
 /// candle's CPU conv2d gathers its im2col tiles element by element, which made the conv heads
 /// the slowest part of the small networks.
@@ -205,17 +218,33 @@ pub struct Conv3x3 {
     /// The weight is in the CPU kernel's (ky, kx, c) order.
     taps_first: bool,
     precision: Precision,
-    /// (C_out, 1)
+    /// (C_out, 1); zeros for a convolution without bias.
     bias: Tensor,
     cin: usize,
     cout: usize,
 }
 
 impl Conv3x3 {
+    /// A convolution with bias.
     pub fn load(p: &mut Params, name: &str, cin: usize, cout: usize) -> Result<Self> {
+        Self::load_with(p, name, cin, cout, true)
+    }
+
+    /// With or without a `bias` parameter.
+    pub fn load_with(
+        p: &mut Params,
+        name: &str,
+        cin: usize,
+        cout: usize,
+        has_bias: bool,
+    ) -> Result<Self> {
         let mut s = p.pp(name);
         let w = s.get("weight", &[cout, cin, 3, 3])?;
-        let b = s.get("bias", &[cout])?;
+        let b = if has_bias {
+            s.get("bias", &[cout])?
+        } else {
+            Tensor::zeros(cout, w.dtype(), w.device())?
+        };
         // Trainable weights keep the general layout: the CPU kernel has no backward pass.
         let taps_first = w.device().is_cpu() && !needs_grad(&[&w]);
         let weight = if taps_first {
@@ -235,6 +264,15 @@ impl Conv3x3 {
 
     /// (B, C_in, H, W) → (B, C_out, H, W), replicate padding of 1 on every side.
     pub fn forward_replicate(&self, x: &Tensor) -> Result<Tensor> {
+        self.forward(x, Padding::Replicate)
+    }
+
+    /// (B, C_in, H, W) → (B, C_out, H, W), zero padding of 1 on every side.
+    pub fn forward_zeros(&self, x: &Tensor) -> Result<Tensor> {
+        self.forward(x, Padding::Zeros)
+    }
+
+    fn forward(&self, x: &Tensor, padding: Padding) -> Result<Tensor> {
         let (b, c, h, w) = x.dims4()?;
         if c != self.cin {
             Err(candle_core::Error::Msg(format!(
@@ -253,11 +291,14 @@ impl Conv3x3 {
                 x.apply_op3_no_bwd(
                     &self.weight,
                     &self.bias,
-                    &crate::conv3x3_cpu::Conv3x3Replicate,
+                    &crate::conv3x3_cpu::Conv3x3Cpu(padding),
                 )
             })?);
         }
-        let padded = x.pad_with_same(2, 1, 1)?.pad_with_same(3, 1, 1)?;
+        let padded = match padding {
+            Padding::Replicate => x.pad_with_same(2, 1, 1)?.pad_with_same(3, 1, 1)?,
+            Padding::Zeros => x.pad_with_zeros(2, 1, 1)?.pad_with_zeros(3, 1, 1)?,
+        };
         let per_row = 9 * c * w;
         if b * h * per_row <= COLUMN_BUDGET {
             return self.rows(&padded, 0, h, w);
@@ -297,49 +338,52 @@ impl Conv3x3 {
     }
 }
 
-/// A ConvTranspose2d with kernel 2 and stride 2 (no overlap): one matrix product
-/// (C_out·4, C_in) × (C_in, h·w) and an interleave of the four sub-pixel planes. candle's CPU
-/// transposed convolution is a scalar loop.
-pub struct ConvTranspose2x2 {
-    /// (C_out·4, C_in), rows in (o, dy, dx) order, stored in `precision`
+/// A ConvTranspose2d whose stride equals its kernel k (no overlap; k = 2 in the conv heads, 4
+/// and 2 in VGGT's DPT heads): one matrix product (C_out·k², C_in) × (C_in, h·w) and an
+/// interleave of the k² sub-pixel planes. candle's CPU transposed convolution is a scalar loop.
+pub struct ConvTransposeStrided {
+    /// (C_out·k², C_in), rows in (o, dy, dx) order, stored in `precision`
     weight: Tensor,
     precision: Precision,
     /// (1, C_out, 1, 1)
     bias: Tensor,
     cout: usize,
+    k: usize,
 }
 
-impl ConvTranspose2x2 {
-    pub fn load(p: &mut Params, name: &str, cin: usize, cout: usize) -> Result<Self> {
+impl ConvTransposeStrided {
+    pub fn load(p: &mut Params, name: &str, cin: usize, cout: usize, k: usize) -> Result<Self> {
         let mut s = p.pp(name);
         // PyTorch stores ConvTranspose2d weights as (in, out, k, k).
-        let w = s.get("weight", &[cin, cout, 2, 2])?;
+        let w = s.get("weight", &[cin, cout, k, k])?;
         let b = s.get("bias", &[cout])?;
         let weight = w
             .permute((1, 2, 3, 0))?
             .contiguous()?
-            .reshape((cout * 4, cin))?;
+            .reshape((cout * k * k, cin))?;
         Ok(Self {
             weight: s.precision().store(weight)?,
             precision: s.precision(),
             bias: b.reshape((1, cout, 1, 1))?,
             cout,
+            k,
         })
     }
 
-    /// (B, C_in, h, w) → (B, C_out, 2h, 2w).
+    /// (B, C_in, h, w) → (B, C_out, k·h, k·w).
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
         let (b, c, h, w) = x.dims4()?;
+        let k = self.k;
         let y = self.precision.matmul(
             &self.weight.broadcast_left(b)?,
             &x.reshape((b, c, h * w))?,
             WeightSide::Left,
-        )?; // (B, C_out·4, h·w)
+        )?; // (B, C_out·k², h·w)
         let y = y
-            .reshape((b, self.cout, 2, 2, h, w))?
+            .reshape((b, self.cout, k, k, h, w))?
             .permute((0, 1, 4, 2, 5, 3))?
             .contiguous()?
-            .reshape((b, self.cout, 2 * h, 2 * w))?;
+            .reshape((b, self.cout, k * h, k * w))?;
         Ok(y.broadcast_add(&self.bias)?)
     }
 }

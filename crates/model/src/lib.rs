@@ -16,6 +16,7 @@ pub mod conv3x3_cpu;
 pub mod cpu_map;
 pub mod device;
 pub mod error;
+pub mod family;
 pub mod fused_attention;
 pub mod gelu;
 pub mod heads;
@@ -38,6 +39,7 @@ pub mod runner;
 pub mod so3_projection;
 pub mod synthetic_checkpoint;
 pub mod trace;
+pub mod vggt;
 pub mod vit;
 
 pub use config::{ModelConfig, Variant};

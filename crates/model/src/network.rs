@@ -1,7 +1,7 @@
 //! One configurable network for the three variants: the shared trunk (DINOv2 encoder, prior
 //! embeddings, alternating frame/global decoder), the variant's heads and the final outputs.
 
-use crate::blocks::{HeadDecoder, MetricDecoder, RopeBlock};
+use crate::blocks::{BlockOptions, HeadDecoder, MetricDecoder, RopeBlock};
 use crate::config::{ModelConfig, Variant, WorldMlpConfig};
 use crate::error::{ModelError, Result};
 use crate::heads::{CameraHead, ConvHead, LinearPts3d};
@@ -44,6 +44,28 @@ pub struct Inputs {
 }
 
 impl Inputs {
+    /// The names of the priors given (tensors and masks), in field order.
+    pub fn prior_names(&self) -> Vec<&'static str> {
+        [
+            ("intrinsics", self.intrinsics.is_some()),
+            ("depths", self.depths.is_some()),
+            ("poses_c2w", self.poses_c2w.is_some()),
+            ("world_translations", self.world_translations.is_some()),
+            ("world_rotations", self.world_rotations.is_some()),
+            ("mask_depth", self.mask_depth.is_some()),
+            ("mask_ray", self.mask_ray.is_some()),
+            ("mask_pose", self.mask_pose.is_some()),
+            (
+                "mask_world_translation",
+                self.mask_world_translation.is_some(),
+            ),
+            ("mask_world_rotation", self.mask_world_rotation.is_some()),
+        ]
+        .into_iter()
+        .filter_map(|(name, given)| given.then_some(name))
+        .collect()
+    }
+
     pub fn images_only(imgs: Tensor) -> Self {
         Self {
             imgs,
@@ -161,7 +183,7 @@ impl Network {
                 d,
                 cfg.decoder.num_heads,
                 cfg.decoder.mlp_hidden,
-                true,
+                BlockOptions::PI3_DECODER,
             )?));
         }
         let (mut depth_encoder, mut ray_embed) = (None, None);

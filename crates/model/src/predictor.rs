@@ -33,29 +33,10 @@ impl NetworkPredictor {
         let caps = self.capabilities();
         let views = &input.views;
         let n = views.len();
-        let bad = |v: &ChunkView, reason: String| ModelError::Input {
-            name: v.name.clone(),
-            reason,
-        };
-        let (w, h) = (views[0].width, views[0].height);
-        let patch = self.net.cfg.encoder.patch_size as u32;
-        let mut imgs = Vec::with_capacity(n * 3 * (w * h) as usize);
-        for v in views {
-            if (v.width, v.height) != (w, h) || w % patch != 0 || h % patch != 0 {
-                return Err(bad(
-                    v,
-                    format!(
-                        "working size {}×{}: every view must be {w}×{h}, multiples of {patch}",
-                        v.width, v.height
-                    ),
-                ));
-            }
-            let img = v.image.as_ref().ok_or_else(|| bad(v, "no image".into()))?;
-            imgs.extend(rgb_planes(&resize_rgb(img, w, h)?));
-        }
         let dev = self.net.device().clone();
+        let (imgs, w, h) = chunk_images(views, self.net.cfg.encoder.patch_size as u32, &dev)?;
         let (wu, hu) = (w as usize, h as usize);
-        let mut inputs = Inputs::images_only(Tensor::from_vec(imgs, (1, n, 3, hu, wu), &dev)?);
+        let mut inputs = Inputs::images_only(imgs);
 
         if caps.intrinsics_prior && views.iter().any(|v| v.intrinsics.is_some()) {
             let fallback = views
@@ -199,6 +180,59 @@ impl NetworkPredictor {
     }
 }
 
+/// The chunk's images as one (1, N, 3, H, W) tensor in [0, 1] at the views' working size
+/// (all the same, multiples of `patch`), with that width and height.
+pub(crate) fn chunk_images(
+    views: &[ChunkView],
+    patch: u32,
+    device: &Device,
+) -> Result<(Tensor, u32, u32)> {
+    let bad = |v: &ChunkView, reason: String| ModelError::Input {
+        name: v.name.clone(),
+        reason,
+    };
+    let (w, h) = (views[0].width, views[0].height);
+    let mut imgs = Vec::with_capacity(views.len() * 3 * (w * h) as usize);
+    for v in views {
+        if (v.width, v.height) != (w, h) || w % patch != 0 || h % patch != 0 {
+            return Err(bad(
+                v,
+                format!(
+                    "working size {}×{}: every view must be {w}×{h}, multiples of {patch}",
+                    v.width, v.height
+                ),
+            ));
+        }
+        let img = v.image.as_ref().ok_or_else(|| bad(v, "no image".into()))?;
+        imgs.extend(rgb_planes(&resize_rgb(img, w, h)?));
+    }
+    let shape = (1, views.len(), 3, h as usize, w as usize);
+    Ok((Tensor::from_vec(imgs, shape, device)?, w, h))
+}
+
+/// The answer to a chunk request that cannot be run, or `None`: no views, or more than the
+/// run's bound.
+pub(crate) fn refused(input: &ChunkInput, max_views: usize) -> Option<PredictError> {
+    if input.views.is_empty() {
+        return Some(PredictError::Failed("empty chunk".into()));
+    }
+    if input.views.len() > max_views {
+        return Some(PredictError::TooManyViews {
+            got: input.views.len(),
+            max: max_views,
+        });
+    }
+    None
+}
+
+/// A model error as the predictor interface reports it: bad input names its view.
+pub(crate) fn predict_error(e: ModelError) -> PredictError {
+    match e {
+        ModelError::Input { name, reason } => PredictError::BadView { name, reason },
+        other => PredictError::Failed(other.to_string()),
+    }
+}
+
 /// Intrinsics recovered from camera-frame points: principal point at the image centre, focal
 /// lengths by least squares on x/z = (u + 0.5 − cx)/fx (and likewise y).
 pub fn focal_from_local_points(local: &[f32], width: u32, height: u32) -> Pinhole {
@@ -272,19 +306,10 @@ impl Predictor for NetworkPredictor {
     }
 
     fn predict(&self, input: &ChunkInput) -> std::result::Result<ChunkPrediction, PredictError> {
-        if input.views.is_empty() {
-            return Err(PredictError::Failed("empty chunk".into()));
+        if let Some(refusal) = refused(input, self.max_views) {
+            return Err(refusal);
         }
-        if input.views.len() > self.max_views {
-            return Err(PredictError::TooManyViews {
-                got: input.views.len(),
-                max: self.max_views,
-            });
-        }
-        self.run(input).map_err(|e| match e {
-            ModelError::Input { name, reason } => PredictError::BadView { name, reason },
-            other => PredictError::Failed(other.to_string()),
-        })
+        self.run(input).map_err(predict_error)
     }
 }
 

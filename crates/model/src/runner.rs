@@ -17,21 +17,18 @@ fn is_harmless_unused(name: &str) -> bool {
     name == "encoder.mask_token" || name == "depth_encoder.mask_token"
 }
 
-/// Build `cfg`'s network from an open checkpoint, its matrix products in `precision`. Fails,
-/// naming them, when parameters are missing or mis-shaped; unused file tensors are returned in
-/// the report.
-pub fn network_from_file(
-    cfg: &ModelConfig,
+/// Build a network with `build`, asking an open checkpoint for its parameters in `precision`.
+/// Fails, naming them, when parameters are missing or mis-shaped; the unused file tensors
+/// that `harmless` does not excuse are logged and returned in the report.
+pub fn build_from_file<T>(
     file: &WeightFile,
     device: &Device,
     precision: Precision,
-) -> Result<(Network, LoadReport)> {
+    harmless: fn(&str) -> bool,
+    build: impl FnOnce(&mut Params) -> Result<T>,
+) -> Result<(T, LoadReport)> {
     let mut src = CheckpointSource::new(file, device);
-    let net = Network::load(
-        cfg,
-        &mut Params::with_precision(&mut src, precision),
-        device,
-    )?;
+    let net = build(&mut Params::with_precision(&mut src, precision))?;
     let mut report = src.finish();
     if !report.missing.is_empty() || !report.mismatched.is_empty() {
         return Err(ModelError::Weights {
@@ -40,11 +37,23 @@ pub fn network_from_file(
             mismatched: report.mismatched,
         });
     }
-    report.unexpected.retain(|n| !is_harmless_unused(n));
+    report.unexpected.retain(|n| !harmless(n));
     for name in &report.unexpected {
         tracing::warn!("{}: unused tensor {name}", file.path().display());
     }
     Ok((net, report))
+}
+
+/// Build `cfg`'s network from an open checkpoint, its matrix products in `precision`.
+pub fn network_from_file(
+    cfg: &ModelConfig,
+    file: &WeightFile,
+    device: &Device,
+    precision: Precision,
+) -> Result<(Network, LoadReport)> {
+    build_from_file(file, device, precision, is_harmless_unused, |p| {
+        Network::load(cfg, p, device)
+    })
 }
 
 /// Build `cfg`'s f32 network from a checkpoint path (safetensors or `.pth`).

@@ -54,8 +54,15 @@ fn header(manifest: &[(String, Vec<usize>)]) -> Result<Vec<u8>> {
 /// Writes every parameter of `cfg`'s network to `path` (f32). The file appears only once
 /// complete: it is written beside `path` and renamed.
 pub fn write_synthetic_checkpoint(cfg: &ModelConfig, path: &Path) -> Result<CheckpointSummary> {
-    let manifest = parameter_manifest(cfg)?;
-    let head = header(&manifest)?;
+    write_synthetic_manifest(&parameter_manifest(cfg)?, path)
+}
+
+/// Writes synthetic values for every (name, shape) of `manifest` to `path` (f32), in order.
+pub fn write_synthetic_manifest(
+    manifest: &[(String, Vec<usize>)],
+    path: &Path,
+) -> Result<CheckpointSummary> {
+    let head = header(manifest)?;
     let io_err = |source| ModelError::Io {
         path: path.to_path_buf(),
         source,
@@ -70,7 +77,7 @@ pub fn write_synthetic_checkpoint(cfg: &ModelConfig, path: &Path) -> Result<Chec
         device: Device::Cpu,
     };
     let mut parameters = 0usize;
-    for (name, shape) in &manifest {
+    for (name, shape) in manifest {
         let values: Vec<f32> = source
             .get(name, shape)?
             .flatten_all()

@@ -83,6 +83,10 @@ impl Vit {
         let cls_token = p.get("cls_token", &[1, 1, d])?;
         let pos_embed = p.get("pos_embed", &[1, 1 + gh * gw, d])?;
         let register_tokens = p.get("register_tokens", &[1, cfg.num_registers, d])?;
+        if cfg.mask_token {
+            // Only masked pre-training uses it; asked for so the checkpoint's keys all match.
+            p.get("mask_token", &[1, d])?;
+        }
         let mut patch_embed = None;
         if !patch_embed_last {
             patch_embed = Some(PatchEmbed::load(
@@ -118,6 +122,10 @@ impl Vit {
     /// Checkpoint every block from now on, their parameter gradients going to `sink`.
     pub fn recompute_blocks(&mut self, sink: RecomputedGrads) {
         self.recompute = Some(sink);
+    }
+
+    pub fn patch_size(&self) -> usize {
+        self.cfg.patch_size
     }
 
     /// cls position embedding + the grid resized to (h, w): (1, 1 + h·w, C).

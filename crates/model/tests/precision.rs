@@ -12,6 +12,10 @@
 //! 0.094 for bf16 and 0.012 for f16. The check allows `TOLERANCE_UNITS`·u·max|ref| per output,
 //! the same bound written once for both formats, and also requires the low-precision run to
 //! differ from f32 (the format really is applied).
+//!
+//! The tiny VGGT (tests/fixtures/vggt_tiny) has a longer path: patch embedding 1, encoder 2×4,
+//! aggregator 5×2×4, then the camera head's four iterations of embedding, modulation, a trunk
+//! of 2×4 and the pose MLP (4×12): about 100 products, so √100·3u = 30u.
 
 mod common;
 
@@ -19,12 +23,16 @@ use common::*;
 
 use candle_core::{DType, Device, Tensor};
 use geoff3d_model::compare::diff;
-use geoff3d_model::runner::{inputs_from_named, load_network_in, run_traced};
-use geoff3d_model::{ModelConfig, Precision};
+use geoff3d_model::family::{load_any, AnyConfig};
+use geoff3d_model::runner::inputs_from_named;
+use geoff3d_model::Precision;
 use std::collections::HashMap;
+use std::path::{Path, PathBuf};
 
-/// √64 · 3 rounding units.
+/// √64 · 3 rounding units (the Pi3 family's tiny fixtures).
 const TOLERANCE_UNITS: f32 = 24.0;
+/// √100 · 3 rounding units (the tiny VGGT).
+const VGGT_TOLERANCE_UNITS: f32 = 30.0;
 
 /// The network outputs users see (the intermediates are covered by the f32 parity test).
 const FINAL_OUTPUTS: [&str; 6] = [
@@ -36,25 +44,33 @@ const FINAL_OUTPUTS: [&str; 6] = [
     "metric",
 ];
 
-fn load(path: &std::path::Path) -> HashMap<String, Tensor> {
+const VGGT_OUTPUTS: [&str; 7] = [
+    "pose_enc",
+    "depth",
+    "depth_conf",
+    "world_points",
+    "world_points_conf",
+    "extrinsic",
+    "intrinsic",
+];
+
+fn load(path: &Path) -> HashMap<String, Tensor> {
     candle_core::safetensors::load(path, &Device::Cpu)
         .unwrap_or_else(|e| panic!("{}: {e}", path.display()))
 }
 
-/// Worst `max|Δ| / max|ref|` over the final outputs, and the worst against f32.
-fn relative_errors(model: &str, precision: Precision) -> Vec<(String, f32, f32)> {
-    let root = fixture(model);
-    let cfg = ModelConfig::from_preset_or_file(root.join("config.json").to_str().unwrap()).unwrap();
+/// `max|Δ| / max|ref|` of each final output against the reference, and against f32.
+fn relative_errors(root: &Path, outputs: &[&str], precision: Precision) -> Vec<(String, f32, f32)> {
+    let cfg = AnyConfig::from_preset_or_file(root.join("config.json").to_str().unwrap()).unwrap();
     let inputs = inputs_from_named(&load(&root.join("inputs.safetensors"))).unwrap();
     let run = |p: Precision| {
-        let (net, _) =
-            load_network_in(&cfg, &root.join("weights.safetensors"), &Device::Cpu, p).unwrap();
-        run_traced(&net, &inputs).unwrap()
+        let (net, _) = load_any(&cfg, &root.join("weights.safetensors"), &Device::Cpu, p).unwrap();
+        net.run_traced(&inputs).unwrap()
     };
     let low = run(precision);
     let exact = run(Precision::F32);
     let reference = load(&root.join("outputs.safetensors"));
-    FINAL_OUTPUTS
+    outputs
         .iter()
         .filter_map(|&name| {
             let want = reference.get(name)?.to_dtype(DType::F32).unwrap();
@@ -67,8 +83,18 @@ fn relative_errors(model: &str, precision: Precision) -> Vec<(String, f32, f32)>
 }
 
 fn check(model: &str, precision: Precision) {
+    check_at(
+        &fixture(model),
+        model,
+        &FINAL_OUTPUTS,
+        precision,
+        TOLERANCE_UNITS,
+    );
+}
+
+fn check_at(root: &Path, model: &str, outputs: &[&str], precision: Precision, units: f32) {
     let u = (2f32).powi(-(precision.significand_bits() as i32));
-    let errors = relative_errors(model, precision);
+    let errors = relative_errors(root, outputs, precision);
     assert!(errors.len() >= 4, "{model}: outputs missing");
     let report: Vec<String> = errors
         .iter()
@@ -77,8 +103,8 @@ fn check(model: &str, precision: Precision) {
     println!("{model} {precision}:\n  {}", report.join("\n  "));
     for (name, vs_ref, _) in &errors {
         assert!(
-            vs_ref.is_finite() && *vs_ref <= TOLERANCE_UNITS * u,
-            "{model} {precision}: {name} off by {vs_ref:.3e}·max|ref| > {TOLERANCE_UNITS}·u\n{}",
+            vs_ref.is_finite() && *vs_ref <= units * u,
+            "{model} {precision}: {name} off by {vs_ref:.3e}·max|ref| > {units}·u\n{}",
             report.join("\n")
         );
     }
@@ -104,4 +130,21 @@ fn pi3x_tiny_in_bf16_and_f16() {
 fn geoff3d_tiny_in_bf16_and_f16() {
     check("geoff3d_tiny", Precision::Bf16);
     check("geoff3d_tiny", Precision::F16);
+}
+
+#[test]
+fn vggt_tiny_in_bf16_and_f16() {
+    let root = PathBuf::from(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/tests/fixtures/vggt_tiny"
+    ));
+    for precision in [Precision::Bf16, Precision::F16] {
+        check_at(
+            &root,
+            "vggt_tiny",
+            &VGGT_OUTPUTS,
+            precision,
+            VGGT_TOLERANCE_UNITS,
+        );
+    }
 }

@@ -122,7 +122,7 @@ const METRICS: [(&str, &str); 7] = [
 fn run_options(seed: u64, v: &Variant) -> RunOptions {
     RunOptions {
         predictor: "simulated:anchored".into(),
-        align: v.align,
+        align: Some(v.align),
         no_propagation: !v.propagation,
         propagation_order: if v.level_synchronous {
             PropagationOrderArg::Level

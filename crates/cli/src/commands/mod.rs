@@ -49,7 +49,16 @@ mod tests {
             (run.voxel.as_str(), run.max_side, run.seed),
             ("auto", 518, 0)
         );
-        assert!(matches!(run.align, reconstruct::AlignArg::Ga));
+        assert!(run.align.is_none());
+        assert!(matches!(run.align_or_default(), reconstruct::AlignArg::Ga));
+        let vggt = reconstruct::RunOptions {
+            predictor: "vggt".into(),
+            ..flag_defaults()
+        };
+        assert!(matches!(
+            vggt.align_or_default(),
+            reconstruct::AlignArg::Sim3
+        ));
         assert!(!run.no_propagation && run.perturb.is_none() && run.weights.is_none());
     }
 }

@@ -62,7 +62,7 @@ pub enum KeepArg {
 pub struct RunOptions {
     /// Predictor: `simulated[:anchored|free|PROFILE.toml]` (needs GT cams/ + depth/),
     /// `ground-plane[:HEIGHT]` (the naive baseline: cameras at their priors, depth to the
-    /// planner's ground plane), `geoff3d`, `pi3x` or `pi3` (need --weights).
+    /// planner's ground plane), `geoff3d`, `pi3x`, `pi3` or `vggt` (need --weights).
     #[arg(long, default_value = "simulated")]
     pub predictor: String,
     /// Network weights (.safetensors or .pth).
@@ -78,9 +78,10 @@ pub struct RunOptions {
     /// CPU, bf16 on cuda, as the reference autocasts].
     #[arg(long, value_parser = parse_dtype)]
     pub dtype: Option<geoff3d_model::Precision>,
-    /// Alignment estimators.
-    #[arg(long, value_enum, default_value = "ga")]
-    pub align: AlignArg,
+    /// Alignment estimators [default: ga; sim3 for --predictor vggt, whose frame is its first
+    /// camera's with no gravity in it].
+    #[arg(long, value_enum)]
+    pub align: Option<AlignArg>,
     /// Override the estimator between chunks [default: from --align].
     #[arg(long, value_enum)]
     pub edge_align: Option<EdgeAlignArg>,
@@ -147,8 +148,18 @@ pub struct ReconstructArgs {
 }
 
 impl RunOptions {
+    /// `--align`, or the predictor's default: full Sim(3) for VGGT (as the paper's "VGGT +
+    /// SLRF" baseline), the gravity-preserving estimators otherwise.
+    pub fn align_or_default(&self) -> AlignArg {
+        match self.align {
+            Some(a) => a,
+            None if self.predictor == "vggt" => AlignArg::Sim3,
+            None => AlignArg::Ga,
+        }
+    }
+
     pub fn settings(&self) -> Result<RunSettings> {
-        let align = match self.align {
+        let align = match self.align_or_default() {
             AlignArg::Ga => AlignChoice::Ga,
             AlignArg::Sim3 => AlignChoice::Sim3,
             AlignArg::None => AlignChoice::None,
@@ -258,25 +269,46 @@ impl RunOptions {
                     self.dtype,
                     max_views,
                 )
-                .map_err(
-                    |e| {
-                        let hint = match &e {
-                            geoff3d_model::ModelError::Weights { .. } if !given_config => format!(
-                                "; the weights do not fit the full-size {name} network: if they are of a \
-                                 smaller configuration (a test fixture, a small trained network), pass its \
-                                 config with --model-config CONFIG.json"
-                            ),
-                            _ => String::new(),
-                        };
-                        anyhow::anyhow!("{e}{hint}")
-                    },
+                .map_err(|e| with_config_hint(e, name, given_config))
+            }
+            "vggt" => {
+                let Some(w) = &self.weights else {
+                    bail!("--predictor vggt needs --weights FILE (the released model.safetensors or model.pt); no weights are bundled")
+                };
+                let config = self
+                    .model_config
+                    .as_deref()
+                    .map(geoff3d_model::vggt::VggtConfig::from_preset_or_file)
+                    .transpose()?;
+                let given_config = config.is_some();
+                geoff3d_model::vggt::predictor::load_vggt_predictor(
+                    w,
+                    config,
+                    &self.device,
+                    self.dtype,
+                    max_views,
                 )
+                .map_err(|e| with_config_hint(e, name, given_config))
             }
             other => {
-                bail!("unknown predictor {other:?}: use simulated[:PROFILE], ground-plane[:HEIGHT], geoff3d, pi3x or pi3")
+                bail!("unknown predictor {other:?}: use simulated[:PROFILE], ground-plane[:HEIGHT], geoff3d, pi3x, pi3 or vggt")
             }
         }
     }
+}
+
+/// A network that does not load, with the flag to try when the weights may be of a smaller
+/// configuration than the full preset.
+fn with_config_hint(e: geoff3d_model::ModelError, name: &str, given_config: bool) -> anyhow::Error {
+    let hint = match &e {
+        geoff3d_model::ModelError::Weights { .. } if !given_config => format!(
+            "; the weights do not fit the full-size {name} network: if they are of a smaller \
+             configuration (a test fixture, a small trained network), pass its config with \
+             --model-config CONFIG.json"
+        ),
+        _ => String::new(),
+    };
+    anyhow::anyhow!("{e}{hint}")
 }
 
 /// A scene loaded, perturbed, checked and planned for a run, with its predictor and settings:

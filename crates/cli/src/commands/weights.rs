@@ -2,8 +2,9 @@
 
 use anyhow::Context;
 use clap::{Args, Subcommand};
-use geoff3d_model::runner::{load_network_in, read_inputs, run_traced, write_outputs};
-use geoff3d_model::{inspect, ModelConfig};
+use geoff3d_model::family::{load_any, AnyConfig, AnyNetwork};
+use geoff3d_model::inspect;
+use geoff3d_model::runner::{read_inputs, write_outputs};
 use std::path::PathBuf;
 
 #[derive(Subcommand)]
@@ -27,15 +28,15 @@ pub enum WeightsCommand {
 pub struct InspectArgs {
     /// Checkpoint file (.safetensors, or .pth/.pt with the state dict under `model` or bare).
     pub file: PathBuf,
-    /// Check the keys against this config (a preset — pi3, pi3x, geoff3d — or a config.json)
-    /// instead of the full preset of the detected variant.
+    /// Check the keys against this config (a preset — pi3, pi3x, geoff3d, vggt — or a
+    /// config.json) instead of the full preset of the detected network.
     #[arg(long)]
     pub config: Option<String>,
 }
 
 #[derive(Args)]
 pub struct RunArgs {
-    /// A preset (pi3, pi3x, geoff3d) or a config.json such as a parity fixture's.
+    /// A preset (pi3, pi3x, geoff3d, vggt) or a config.json such as a parity fixture's.
     #[arg(long)]
     pub config: String,
     /// Checkpoint file (.safetensors, or .pth/.pt) with weights for that config.
@@ -58,7 +59,7 @@ pub struct RunArgs {
 
 #[derive(Args)]
 pub struct InitArgs {
-    /// A preset (pi3, pi3x, geoff3d) or a config.json.
+    /// A preset (pi3, pi3x, geoff3d, vggt) or a config.json.
     #[arg(long)]
     pub config: String,
     /// The .safetensors file to write (f32).
@@ -100,14 +101,11 @@ fn run_inspect(args: InspectArgs) -> anyhow::Result<()> {
     let cfg = args
         .config
         .as_deref()
-        .map(ModelConfig::from_preset_or_file)
+        .map(AnyConfig::from_preset_or_file)
         .transpose()?;
     let r = inspect::inspect(&args.file, cfg.as_ref())?;
     println!("file: {}", args.file.display());
-    println!(
-        "variant: {}",
-        r.variant.map(|v| v.name()).unwrap_or("unknown")
-    );
+    println!("variant: {}", r.network.unwrap_or("unknown"));
     println!("tensors: {}", r.tensors);
     println!("parameters: {}", r.parameters);
     let dtypes: Vec<String> = r.dtypes.iter().map(|(d, n)| format!("{d} ×{n}")).collect();
@@ -120,12 +118,12 @@ fn run_inspect(args: InspectArgs) -> anyhow::Result<()> {
 }
 
 fn run_forward(args: RunArgs) -> anyhow::Result<()> {
-    let cfg = ModelConfig::from_preset_or_file(&args.config)?;
+    let cfg = AnyConfig::from_preset_or_file(&args.config)?;
     let device = geoff3d_model::device::device_from_name(&args.device)?;
     let precision = args
         .dtype
         .unwrap_or_else(|| geoff3d_model::Precision::default_for(&device));
-    let (net, report) = load_network_in(&cfg, &args.weights, &device, precision)?;
+    let (net, report) = load_any(&cfg, &args.weights, &device, precision)?;
     if !report.unexpected.is_empty() {
         eprintln!(
             "note: {} unused tensors in {}",
@@ -134,8 +132,17 @@ fn run_forward(args: RunArgs) -> anyhow::Result<()> {
         );
     }
     let inputs = read_inputs(&args.inputs, &device)?;
+    if let AnyNetwork::Vggt(_) = &net {
+        let priors = inputs.prior_names();
+        if !priors.is_empty() {
+            eprintln!(
+                "note: VGGT takes images only; ignored: {}",
+                priors.join(", ")
+            );
+        }
+    }
     let started = std::time::Instant::now();
-    let outputs = run_traced(&net, &inputs)?;
+    let outputs = net.run_traced(&inputs)?;
     let secs = started.elapsed().as_secs_f64();
     write_outputs(&args.out, &outputs)
         .with_context(|| format!("writing {}", args.out.display()))?;
@@ -148,8 +155,9 @@ fn run_forward(args: RunArgs) -> anyhow::Result<()> {
 }
 
 fn run_init(args: InitArgs) -> anyhow::Result<()> {
-    let cfg = ModelConfig::from_preset_or_file(&args.config)?;
-    let s = geoff3d_model::synthetic_checkpoint::write_synthetic_checkpoint(&cfg, &args.out)?;
+    let cfg = AnyConfig::from_preset_or_file(&args.config)?;
+    let s =
+        geoff3d_model::synthetic_checkpoint::write_synthetic_manifest(&cfg.manifest()?, &args.out)?;
     println!(
         "{}: {} tensors, {} parameters and buffers, {:.1} MB of synthetic f32 weights (not trained)",
         args.out.display(),
