@@ -82,9 +82,11 @@ for bin in "$CARGO_TARGET_DIR/release/geoff3d" "$CARGO_TARGET_DIR/release/exampl
 done
 # The tiny parity fixtures travel with the binaries (the shared folder beside the repository
 # does not).
-for case in pi3_tiny pi3x_tiny geoff3d_tiny; do
+for case in pi3_tiny pi3x_tiny geoff3d_tiny vggt_tiny; do
+    source=../shared/fixtures/model/$case
+    [ "$case" = vggt_tiny ] && source=crates/model/tests/fixtures/$case
     mkdir -p "$dist/fixtures/$case"
-    cp ../shared/fixtures/model/$case/{config.json,weights.safetensors,inputs.safetensors,outputs.safetensors} \
+    cp "$source"/{config.json,weights.safetensors,inputs.safetensors,outputs.safetensors} \
         "$dist/fixtures/$case/"
 done
 {

@@ -7,7 +7,7 @@
 #   scripts/gpu_check.sh --quick    # small sizes: a smoke test of this script itself
 #
 # It runs, and prints as one table:
-#   1. the tiny parity fixtures (Pi3, Pi3X, GeoFF3D) on the GPU in f32 and bf16, against the
+#   1. the tiny parity fixtures (Pi3, Pi3X, GeoFF3D, VGGT) on the GPU in f32 and bf16, against the
 #      PyTorch reference's outputs (f32 within 1e-4·max|ref|; bf16 within 24 rounding units,
 #      the bound derived in crates/model/tests/precision.rs);
 #   2. one forward of a 30-view 518×392 chunk of full-size Pi3X and GeoFF3D (with all priors),
@@ -126,20 +126,25 @@ verdict() { [ "$1" = 0 ] && echo ok || echo "FAILED (exit $1, see $2)"; }
 
 # --- 1. parity of the tiny fixtures ----------------------------------------------------------
 wanted parity && note "parity of the tiny fixtures on $device"
-for case in pi3_tiny pi3x_tiny geoff3d_tiny; do
+for case in pi3_tiny pi3x_tiny geoff3d_tiny vggt_tiny; do
     wanted parity || break
+    case_dir="$fixtures/$case"
+    # Outside the packed folder VGGT's fixture is the repository's own.
+    [ -d "$case_dir" ] || case_dir=crates/model/tests/fixtures/$case
     keys=points,local_points,camera_poses,conf
     [ "$case" != pi3_tiny ] && keys=$keys,rays,metric
+    [ "$case" = vggt_tiny ] && keys=pose_enc,depth,depth_conf,world_points,world_points_conf,extrinsic,intrinsic
     for dtype in f32 bf16; do
         tolerance=1e-4
         [ "$dtype" = bf16 ] && tolerance=0.09375 # 24 · 2^-8
+        [ "$dtype" = bf16 ] && [ "$case" = vggt_tiny ] && tolerance=0.1171875 # 30 · 2^-8
         out="$work/$case.$dtype.safetensors"
-        run "$case.$dtype.run" "$geoff3d" weights run --config "$fixtures/$case/config.json" \
-            --weights "$fixtures/$case/weights.safetensors" --inputs "$fixtures/$case/inputs.safetensors" \
+        run "$case.$dtype.run" "$geoff3d" weights run --config "$case_dir/config.json" \
+            --weights "$case_dir/weights.safetensors" --inputs "$case_dir/inputs.safetensors" \
             --out "$out" --device "$device" --dtype "$dtype"
         forward=$(grep -oE 'forward [0-9.]+ s' "$logs/$case.$dtype.run" | head -n 1)
         if [ "$status" = 0 ]; then
-            run "$case.$dtype.compare" "$geoff3d" weights compare "$out" "$fixtures/$case/outputs.safetensors" \
+            run "$case.$dtype.compare" "$geoff3d" weights compare "$out" "$case_dir/outputs.safetensors" \
                 --keys "$keys" --tolerance "$tolerance"
             worst=$(grep -oE 'worst .*' "$logs/$case.$dtype.compare" | tail -n 1)
             [ "$status" = 0 ] || worst=$(tail -n 1 "$logs/$case.$dtype.compare")

@@ -4,13 +4,13 @@
 
 use crate::config::ModelConfig;
 use crate::error::Result;
-use crate::inspect::parameter_manifest;
 use crate::network::{Inputs, Network};
 use crate::params::{LoadReport, Params, ShapeRecorder, WeightFile};
 use crate::precision::Precision;
-use crate::runner::{build_from_file, network_from_file};
+use crate::runner::network_from_file;
 use crate::trace::Trace;
 use crate::vggt::config::names_vggt;
+use crate::vggt::network::vggt_from_file;
 use crate::vggt::{Heads, Vggt, VggtConfig};
 use candle_core::{Device, Tensor};
 use std::collections::BTreeMap;
@@ -58,16 +58,20 @@ impl AnyConfig {
     }
 }
 
+/// Every parameter (and persistent buffer) of `cfg`'s network in `state_dict()` order, from the
+/// config alone: modules receive zero-stride placeholders, so nothing of the model's size is
+/// allocated.
+pub fn parameter_manifest(cfg: &ModelConfig) -> Result<Vec<(String, Vec<usize>)>> {
+    let mut rec = ShapeRecorder::new();
+    Network::load(cfg, &mut Params::new(&mut rec), &Device::Cpu)?;
+    Ok(rec.entries)
+}
+
 /// [`parameter_manifest`] for VGGT.
 pub fn vggt_manifest(cfg: &VggtConfig) -> Result<Vec<(String, Vec<usize>)>> {
     let mut rec = ShapeRecorder::new();
     Vggt::load(cfg, &mut Params::new(&mut rec), &Device::Cpu)?;
     Ok(rec.entries)
-}
-
-/// VGGT checkpoints carry the tracking head, which is not built.
-pub fn is_vggt_tracking_key(name: &str) -> bool {
-    name.starts_with("track_head.")
 }
 
 /// A loaded network of either family.
@@ -101,19 +105,6 @@ impl AnyNetwork {
             Self::Vggt(net) => net.forward(&inputs.imgs, Heads { points: true }, &mut Trace::off()),
         }
     }
-}
-
-/// Build `cfg`'s VGGT from an open checkpoint; the tracking head's tensors are left unused
-/// without a warning.
-pub fn vggt_from_file(
-    cfg: &VggtConfig,
-    file: &WeightFile,
-    device: &Device,
-    precision: Precision,
-) -> Result<(Vggt, LoadReport)> {
-    build_from_file(file, device, precision, is_vggt_tracking_key, |p| {
-        Vggt::load(cfg, p, device)
-    })
 }
 
 /// Build `cfg`'s network from a checkpoint path (safetensors or `.pth`).

@@ -5,7 +5,7 @@
 use crate::config::{CameraHeadConfig, ConvHeadConfig};
 use crate::error::Result;
 use crate::layers::{
-    conv2d, group_norm, linear, Conv2d, Conv3x3, ConvTransposeStrided, GroupNorm, Linear,
+    group_norm, linear, Conv1x1, Conv3x3, ConvTransposeStrided, GroupNorm, Linear,
 };
 use crate::params::Params;
 use crate::recompute::{run_block, RecomputedGrads};
@@ -106,13 +106,13 @@ struct UpsampleStage {
 /// An output branch at the image's resolution: conv3×3 → ReLU → conv1×1.
 struct OutputBranch {
     conv: Conv3x3,
-    project: Conv2d,
+    project: Conv1x1,
 }
 
 impl OutputBranch {
     fn forward(&self, x: &Tensor) -> Result<Tensor> {
         let y = self.conv.forward_replicate(x)?.relu()?;
-        Ok(self.project.forward(&y)?)
+        self.project.forward(&y)
     }
 }
 
@@ -151,7 +151,7 @@ impl ConvHead {
         for (k, &d) in dim_out.iter().enumerate() {
             let mut o = s.pp("output_block").into_pp(k);
             let conv = Conv3x3::load(&mut o, "0", cin + 2, cfg.last_conv_channels)?;
-            let project = conv2d(&mut o, "2", cfg.last_conv_channels, d, 1, 1)?;
+            let project = Conv1x1::load(&mut o, "2", cfg.last_conv_channels, d)?;
             outputs.push(Arc::new(OutputBranch { conv, project }));
         }
         Ok(Self {

@@ -1,23 +1,14 @@
 //! What a checkpoint holds, compared with what a network of a given config needs, without
 //! loading any tensor data (`geoff3d weights inspect`).
 
-use crate::config::{ModelConfig, Variant};
+use crate::config::Variant;
 use crate::error::Result;
 use crate::family::AnyConfig;
-use crate::network::Network;
-use crate::params::{Params, ShapeRecorder, TensorEntry, WeightFile};
-use candle_core::Device;
+use crate::params::{TensorEntry, WeightFile};
 use std::collections::{BTreeMap, HashMap};
 use std::path::Path;
 
-/// Every parameter (and persistent buffer) of `cfg`'s network in `state_dict()` order, from the
-/// config alone: modules receive zero-stride placeholders, so nothing of the model's size is
-/// allocated.
-pub fn parameter_manifest(cfg: &ModelConfig) -> Result<Vec<(String, Vec<usize>)>> {
-    let mut rec = ShapeRecorder::new();
-    Network::load(cfg, &mut Params::new(&mut rec), &Device::Cpu)?;
-    Ok(rec.entries)
-}
+pub use crate::family::parameter_manifest;
 
 /// The network a checkpoint's keys belong to: `pi3`, `pi3x`, `geoff3d` or `vggt`.
 pub fn detect_network(entries: &[TensorEntry]) -> Option<&'static str> {
@@ -102,7 +93,7 @@ pub fn inspect(path: &Path, cfg: Option<&AnyConfig>) -> Result<InspectReport> {
         let wanted: std::collections::HashSet<&str> =
             want.iter().map(|(n, _)| n.as_str()).collect();
         let not_built = |name: &str| {
-            matches!(c, AnyConfig::Vggt(_)) && crate::family::is_vggt_tracking_key(name)
+            matches!(c, AnyConfig::Vggt(_)) && crate::vggt::network::is_tracking_key(name)
         };
         unexpected = entries
             .iter()

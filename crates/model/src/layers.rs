@@ -66,8 +66,11 @@ impl Module for Linear {
 
 /// LayerNorm eps of the ViTs, decoder blocks and heads.
 pub const LN_EPS: f64 = 1e-6;
-/// PyTorch's default LayerNorm eps, used by the attention q/k norms.
-pub const QK_NORM_EPS: f64 = 1e-5;
+/// PyTorch's default LayerNorm eps: the attention q/k norms, and every LayerNorm of VGGT but
+/// its DINOv2 encoder's.
+pub const TORCH_LN_EPS: f64 = 1e-5;
+/// The eps of the attention q/k norms.
+pub const QK_NORM_EPS: f64 = TORCH_LN_EPS;
 /// GroupNorm eps of the conv heads.
 pub const GN_EPS: f64 = 1e-5;
 
@@ -131,21 +134,43 @@ pub fn group_norm(p: &mut Params, name: &str, channels: usize, groups: usize) ->
     Ok(GroupNorm::new(w, b, channels, groups, GN_EPS)?)
 }
 
-/// A Conv2d with bias and no padding (the 1×1 output convolutions of the conv heads; candle
-/// computes those as one matrix product).
-pub fn conv2d(
-    p: &mut Params,
-    name: &str,
-    cin: usize,
-    cout: usize,
-    k: usize,
-    stride: usize,
-) -> Result<Conv2d> {
-    conv2d_padded(p, name, [cin, cout, k], stride, 0)
+/// A 1×1 convolution with bias as one matrix product per view, (C_out, C_in) × (C_in, h·w),
+/// in the network's [`Precision`]: candle's conv2d first copies the input through im2col.
+pub struct Conv1x1 {
+    /// (C_out, C_in), stored in `precision`
+    weight: Tensor,
+    /// (1, C_out, 1)
+    bias: Tensor,
+    precision: Precision,
+}
+
+impl Conv1x1 {
+    pub fn load(p: &mut Params, name: &str, cin: usize, cout: usize) -> Result<Self> {
+        let mut s = p.pp(name);
+        let w = s.get("weight", &[cout, cin, 1, 1])?;
+        let b = s.get("bias", &[cout])?;
+        Ok(Self {
+            weight: s.precision().store(w.reshape((cout, cin))?)?,
+            bias: b.reshape((1, cout, 1))?,
+            precision: s.precision(),
+        })
+    }
+
+    /// (B, C_in, H, W) → (B, C_out, H, W).
+    pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
+        let (b, c, h, w) = x.dims4()?;
+        let y = self.precision.matmul(
+            &self.weight.broadcast_left(b)?,
+            &x.reshape((b, c, h * w))?,
+            WeightSide::Left,
+        )?;
+        Ok(y.broadcast_add(&self.bias)?
+            .reshape((b, self.weight.dim(0)?, h, w))?)
+    }
 }
 
 /// A Conv2d with bias, zero padding `pad` and stride `stride` (VGGT's stride-2 3×3 reduction).
-pub fn conv2d_padded(
+pub fn conv2d(
     p: &mut Params,
     name: &str,
     [cin, cout, k]: [usize; 3],

@@ -9,6 +9,7 @@
 pub mod attention;
 pub mod autograd;
 pub mod bf16_round;
+pub mod bilinear_cpu;
 pub mod blocks;
 pub mod compare;
 pub mod config;

@@ -14,6 +14,67 @@ pub enum LinearOp {
     NoBias,
 }
 
+/// Products with at most this many rows (VGGT's camera trunk runs on one token per frame) read
+/// the whole weight for little arithmetic: `gemm` runs them on one thread, at a fraction of the
+/// memory's bandwidth.
+const SKINNY_ROWS: usize = 16;
+
+/// Output columns per task of a skinny product: a fixed split, so every element comes from the
+/// same product whatever the thread count.
+const SKINNY_COLUMNS: usize = 256;
+
+/// `out (rows × n) (+)= x (rows × k) · wᵀ` with the weight's rows split into blocks of
+/// [`SKINNY_COLUMNS`], one single-threaded `gemm` per block on rayon.
+fn skinny(out: &mut [f32], x: &[f32], w: &[f32], [rows, n, k]: [usize; 3], accumulate: bool) {
+    use rayon::prelude::*;
+    let blocks = n.div_ceil(SKINNY_COLUMNS);
+    let results: Vec<Vec<f32>> = (0..blocks)
+        .into_par_iter()
+        .map(|block| {
+            let j0 = block * SKINNY_COLUMNS;
+            let cols = SKINNY_COLUMNS.min(n - j0);
+            let mut part = vec![0f32; rows * cols];
+            for r in 0..rows {
+                part[r * cols..(r + 1) * cols].copy_from_slice(&out[r * n + j0..r * n + j0 + cols]);
+            }
+            // SAFETY: part is rows × cols (row-major), x rows × k (row-major); the rhs is the
+            // transpose of weight rows j0..j0 + cols: element (kk, j) at w[(j0 + j)·k + kk],
+            // inside the (n, k) weight.
+            unsafe {
+                gemm::gemm(
+                    rows,
+                    cols,
+                    k,
+                    part.as_mut_ptr(),
+                    1,
+                    cols as isize,
+                    accumulate,
+                    x.as_ptr(),
+                    1,
+                    k as isize,
+                    w.as_ptr().add(j0 * k),
+                    k as isize,
+                    1,
+                    1.0,
+                    1.0,
+                    false,
+                    false,
+                    false,
+                    gemm::Parallelism::None,
+                );
+            }
+            part
+        })
+        .collect();
+    for (block, part) in results.iter().enumerate() {
+        let j0 = block * SKINNY_COLUMNS;
+        let cols = part.len() / rows;
+        for r in 0..rows {
+            out[r * n + j0..r * n + j0 + cols].copy_from_slice(&part[r * cols..(r + 1) * cols]);
+        }
+    }
+}
+
 fn product(
     (sx, lx): (&CpuStorage, &Layout),
     (sw, lw): (&CpuStorage, &Layout),
@@ -38,7 +99,9 @@ fn product(
         Some(b) => b.repeat(rows),
         None => vec![0f32; rows * n],
     };
-    if rows > 0 && n > 0 && k > 0 {
+    if rows > 0 && rows <= SKINNY_ROWS && n > 0 && k > 0 {
+        skinny(&mut out, x, w, [rows, n, k], bias.is_some());
+    } else if rows > 0 && n > 0 && k > 0 {
         let parallelism = gemm_parallelism();
         // SAFETY: out is rows × n (row-major), x rows × k (row-major), and the rhs is Wᵀ:
         // element (kk, j) at w[j·k + kk], inside the (n, k) weight.
@@ -122,16 +185,23 @@ mod tests {
             v
         };
         let dev = Device::Cpu;
-        let x = Tensor::from_vec(values(2 * 7 * 13, 0.1), (2, 7, 13), &dev).unwrap();
-        let w = Tensor::from_vec(values(5 * 13, 0.4), (5, 13), &dev).unwrap();
-        let b = Tensor::from_vec(values(5, 0.8), 5, &dev).unwrap();
+        // 14 rows take the skinny path (with several column blocks), 21 rows one `gemm`.
+        for (batch, n) in [(2, 5), (2, 600), (3, 5)] {
+            let x = Tensor::from_vec(values(batch * 7 * 13, 0.1), (batch, 7, 13), &dev).unwrap();
+            let w = Tensor::from_vec(values(n * 13, 0.4), (n, 13), &dev).unwrap();
+            let b = Tensor::from_vec(values(n, 0.8), n, &dev).unwrap();
+            check(&x, &w, b);
+        }
+    }
+
+    fn check(x: &Tensor, w: &Tensor, b: Tensor) {
         for bias in [Some(b), None] {
             let want = candle_nn::Linear::new(w.clone(), bias.clone())
-                .forward(&x)
+                .forward(x)
                 .unwrap();
             let got = match &bias {
-                Some(b) => x.apply_op3_no_bwd(&w, b, &LinearOp::Bias).unwrap(),
-                None => x.apply_op2_no_bwd(&w, &LinearOp::NoBias).unwrap(),
+                Some(b) => x.apply_op3_no_bwd(w, b, &LinearOp::Bias).unwrap(),
+                None => x.apply_op2_no_bwd(w, &LinearOp::NoBias).unwrap(),
             };
             assert_eq!(got.dims(), want.dims());
             let diff = crate::compare::max_abs(&(got - want).unwrap()).unwrap();

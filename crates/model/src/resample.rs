@@ -1,6 +1,7 @@
 //! Separable resampling as matrix products, for the paths that need a gradient: an image or
 //! grid (…, h, w) resized to (…, H, W) is A_h·x·A_wᵀ with one interpolation matrix per axis.
-//! Inference keeps candle's bilinear kernel and the host-side bicubic of [`crate::posembed`];
+//! Inference keeps the bilinear kernel ([`crate::bilinear_cpu`], candle's off the CPU) and the
+//! host-side bicubic of [`crate::posembed`];
 //! neither has a backward pass.
 
 use crate::error::Result;
@@ -53,7 +54,9 @@ pub fn resize_last_two(
 /// for inference, the matrix form when a gradient is needed.
 pub fn upsample_bilinear(x: &Tensor, out_h: usize, out_w: usize) -> Result<Tensor> {
     if !x.track_op() {
-        return Ok(x.upsample_bilinear2d(out_h, out_w, false)?);
+        return Ok(crate::bilinear_cpu::resize_bilinear(
+            x, out_h, out_w, false,
+        )?);
     }
     let (_, _, h, w) = x.dims4()?;
     resize_last_two(x, &bilinear_weights(h, out_h), &bilinear_weights(w, out_w))

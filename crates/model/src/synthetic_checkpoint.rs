@@ -9,7 +9,7 @@
 
 use crate::config::ModelConfig;
 use crate::error::{ModelError, Result};
-use crate::inspect::parameter_manifest;
+use crate::family::parameter_manifest;
 use crate::params::{ParamSource, SyntheticParams};
 use candle_core::Device;
 use std::io::{BufWriter, Write};

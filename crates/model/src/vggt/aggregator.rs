@@ -5,7 +5,7 @@
 
 use crate::blocks::{BlockOptions, RopeBlock};
 use crate::error::Result;
-use crate::layers::QK_NORM_EPS;
+use crate::layers::TORCH_LN_EPS;
 use crate::params::Params;
 use crate::rope::{Positions, Rope2d};
 use crate::trace::Trace;
@@ -18,7 +18,7 @@ use std::collections::BTreeMap;
 pub(crate) const VGGT_BLOCK: BlockOptions = BlockOptions {
     qk_norm: true,
     layer_scale: true,
-    norm_eps: QK_NORM_EPS,
+    norm_eps: TORCH_LN_EPS,
     qk_norm_before_proj: true,
 };
 

@@ -6,7 +6,7 @@
 
 use crate::blocks::{BlockOptions, RopeBlock};
 use crate::error::{ModelError, Result};
-use crate::layers::{layer_norm, linear, LayerNorm, Linear, Mlp, LN_EPS, QK_NORM_EPS};
+use crate::layers::{layer_norm, linear, LayerNorm, Linear, Mlp, LN_EPS, TORCH_LN_EPS};
 use crate::params::Params;
 use crate::trace::Trace;
 use crate::vggt::config::CameraTrunkConfig;
@@ -16,7 +16,7 @@ use candle_core::{Device, Module, Tensor, D};
 const TRUNK_BLOCK: BlockOptions = BlockOptions {
     qk_norm: false,
     layer_scale: true,
-    norm_eps: QK_NORM_EPS,
+    norm_eps: TORCH_LN_EPS,
     qk_norm_before_proj: true,
 };
 
@@ -52,8 +52,8 @@ impl CameraHead {
                 )
             })
             .collect::<Result<Vec<_>>>()?;
-        let token_norm = layer_norm(p, "token_norm", d, QK_NORM_EPS)?;
-        let trunk_norm = layer_norm(p, "trunk_norm", d, QK_NORM_EPS)?;
+        let token_norm = layer_norm(p, "token_norm", d, TORCH_LN_EPS)?;
+        let trunk_norm = layer_norm(p, "trunk_norm", d, TORCH_LN_EPS)?;
         let embed_pose = linear(p, "embed_pose", POSE_ENCODING_DIM, d)?;
         let modulation = linear(&mut p.pp("poseLN_modulation"), "1", d, 3 * d)?;
         let adaln_norm = LayerNorm::new(

@@ -4,11 +4,11 @@
 //! resized to the image and turned into a value and a confidence per pixel. Sinusoidal
 //! embeddings of the view-plane uv grid are added to the projected maps and the final map.
 
+use crate::bilinear_cpu::resize_bilinear;
 use crate::error::Result;
 use crate::heads::uv_grid;
 use crate::layers::{
-    conv2d, conv2d_padded, layer_norm, Conv2d, Conv3x3, ConvTransposeStrided, LayerNorm,
-    QK_NORM_EPS,
+    conv2d, layer_norm, Conv1x1, Conv2d, Conv3x3, ConvTransposeStrided, LayerNorm, TORCH_LN_EPS,
 };
 use crate::params::Params;
 use crate::trace::Trace;
@@ -76,7 +76,7 @@ impl ResidualConvUnit {
 
 /// Adds the skip map through one unit (all but the coarsest), refines, upsamples, projects.
 struct FusionBlock {
-    out_conv: Conv2d,
+    out_conv: Conv1x1,
     skip_unit: Option<ResidualConvUnit>,
     unit: ResidualConvUnit,
 }
@@ -84,7 +84,7 @@ struct FusionBlock {
 impl FusionBlock {
     fn load(p: &mut Params, name: &str, c: usize, has_skip: bool) -> Result<Self> {
         let mut s = p.pp(name);
-        let out_conv = conv2d(&mut s, "out_conv", c, c, 1, 1)?;
+        let out_conv = Conv1x1::load(&mut s, "out_conv", c, c)?;
         let skip_unit = if has_skip {
             Some(ResidualConvUnit::load(&mut s, "resConfUnit1", c)?)
         } else {
@@ -112,8 +112,8 @@ impl FusionBlock {
         let out = self.unit.forward(&out)?;
         let (_, _, h, w) = out.dims4()?;
         let (th, tw) = size.unwrap_or((2 * h, 2 * w));
-        let out = out.upsample_bilinear2d(th, tw, true)?;
-        Ok(self.out_conv.forward(&out)?)
+        let out = resize_bilinear(&out, th, tw, true)?;
+        self.out_conv.forward(&out)
     }
 }
 
@@ -123,13 +123,13 @@ pub struct DptHead {
     patch: usize,
     activation: Activation,
     norm: LayerNorm,
-    projects: Vec<Conv2d>,
+    projects: Vec<Conv1x1>,
     resize: Vec<Resize>,
     layer_rn: Vec<Conv3x3>,
     refine: Vec<FusionBlock>,
     output_conv1: Conv3x3,
     output_conv2a: Conv3x3,
-    output_conv2b: Conv2d,
+    output_conv2b: Conv1x1,
     /// uv embeddings by (channels, h, w, image H, image W); they depend on nothing else.
     embed_cache: Mutex<HashMap<[usize; 5], Tensor>>,
 }
@@ -148,16 +148,16 @@ impl DptHead {
     ) -> Result<Self> {
         let mut s = p.pp(name);
         let oc = &cfg.out_channels;
-        let norm = layer_norm(&mut s, "norm", dim_in, QK_NORM_EPS)?;
+        let norm = layer_norm(&mut s, "norm", dim_in, TORCH_LN_EPS)?;
         let projects = (0..4)
-            .map(|j| conv2d(&mut s.pp("projects"), &j.to_string(), dim_in, oc[j], 1, 1))
+            .map(|j| Conv1x1::load(&mut s.pp("projects"), &j.to_string(), dim_in, oc[j]))
             .collect::<Result<Vec<_>>>()?;
         let mut r = s.pp("resize_layers");
         let resize = vec![
             Resize::Up(ConvTransposeStrided::load(&mut r, "0", oc[0], oc[0], 4)?),
             Resize::Up(ConvTransposeStrided::load(&mut r, "1", oc[1], oc[1], 2)?),
             Resize::Same,
-            Resize::Down(conv2d_padded(&mut r, "3", [oc[3], oc[3], 3], 2, 1)?),
+            Resize::Down(conv2d(&mut r, "3", [oc[3], oc[3], 3], 2, 1)?),
         ];
         let f = cfg.features;
         let mut sc = s.pp("scratch");
@@ -171,7 +171,7 @@ impl DptHead {
         let output_conv1 = Conv3x3::load(&mut sc, "output_conv1", f, f / 2)?;
         let mut oc2 = sc.pp("output_conv2");
         let output_conv2a = Conv3x3::load(&mut oc2, "0", f / 2, cfg.head_features_2)?;
-        let output_conv2b = conv2d(&mut oc2, "2", cfg.head_features_2, output_dim, 1, 1)?;
+        let output_conv2b = Conv1x1::load(&mut oc2, "2", cfg.head_features_2, output_dim)?;
         Ok(Self {
             name: name.to_string(),
             cfg: cfg.clone(),
@@ -256,7 +256,7 @@ impl DptHead {
         let out = self.refine[0].forward(&out, Some(&rn[0]), None)?;
         let out = self.output_conv1.forward_zeros(&out)?;
         trace.put(format!("{name}.fused"), || Ok(out.clone()))?;
-        let out = out.upsample_bilinear2d(h * self.patch, w * self.patch, true)?;
+        let out = resize_bilinear(&out, h * self.patch, w * self.patch, true)?;
         let out = self.add_pos_embed(&out, (hh, ww))?;
         let raw = self
             .output_conv2b

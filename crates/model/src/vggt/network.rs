@@ -2,7 +2,9 @@
 //! `state_dict()` order. The tracking head is not built (see the module docs).
 
 use crate::error::{ModelError, Result};
-use crate::params::Params;
+use crate::params::{LoadReport, Params, WeightFile};
+use crate::precision::Precision;
+use crate::runner::build_from_file;
 use crate::trace::Trace;
 use crate::vggt::aggregator::Aggregator;
 use crate::vggt::camera_head::CameraHead;
@@ -11,6 +13,24 @@ use crate::vggt::dpt::{Activation, DptHead};
 use crate::vggt::pose_encoding::decode;
 use candle_core::{DType, Device, Tensor};
 use std::collections::BTreeMap;
+
+/// VGGT checkpoints carry the tracking head, which is not built.
+pub fn is_tracking_key(name: &str) -> bool {
+    name.starts_with("track_head.")
+}
+
+/// Build `cfg`'s VGGT from an open checkpoint; the tracking head's tensors are left unused
+/// without a warning.
+pub fn vggt_from_file(
+    cfg: &VggtConfig,
+    file: &WeightFile,
+    device: &Device,
+    precision: Precision,
+) -> Result<(Vggt, LoadReport)> {
+    build_from_file(file, device, precision, is_tracking_key, |p| {
+        Vggt::load(cfg, p, device)
+    })
+}
 
 /// Which heads a forward pass runs.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]

@@ -132,6 +132,6 @@ pub fn load_vggt_predictor(
     let device: Device = crate::device::device_from_name(device)?;
     let precision = precision.unwrap_or_else(|| Precision::default_for(&device));
     let file = crate::params::WeightFile::open(weights_path)?;
-    let (net, _) = crate::family::vggt_from_file(&cfg, &file, &device, precision)?;
+    let (net, _) = crate::vggt::network::vggt_from_file(&cfg, &file, &device, precision)?;
     Ok(Box::new(VggtPredictor::new(net, max_views)))
 }
