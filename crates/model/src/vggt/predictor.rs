@@ -2,7 +2,7 @@
 //! baseline): its cameras come from the pose encoding (extrinsics, and intrinsics from the
 //! fields of view with the principal point at the image centre), its depth and confidence
 //! from the depth head, and its points from that depth unprojected through those cameras
-//! (VGGT's authors report this beats the point head, which is therefore not run here). The
+//! (what VGGT's authors recommend over the point head, which is therefore not run here). The
 //! output frame is the first camera's at an arbitrary scale, which SLRF places by Sim(3).
 
 use crate::error::Result;
