@@ -197,14 +197,7 @@ impl ModelConfig {
         if let Some(cfg) = Self::preset(spec) {
             return Ok(cfg);
         }
-        let path = Path::new(spec);
-        if !path.exists() {
-            return Err(ModelError::UnknownPreset(spec.to_string()));
-        }
-        let text = std::fs::read_to_string(path).map_err(|source| ModelError::Io {
-            path: path.to_path_buf(),
-            source,
-        })?;
+        let (text, path) = read_config_file(spec)?;
         Self::from_json(&text, path)
     }
 
@@ -333,6 +326,20 @@ impl ModelConfig {
         }
         Ok(())
     }
+}
+
+/// The text of the config file `spec` names (not a preset): an unknown preset when no such file
+/// exists, an I/O error naming it when it cannot be read.
+pub(crate) fn read_config_file(spec: &str) -> Result<(String, &Path)> {
+    let path = Path::new(spec);
+    if !path.exists() {
+        return Err(ModelError::UnknownPreset(spec.to_string()));
+    }
+    let text = std::fs::read_to_string(path).map_err(|source| ModelError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    Ok((text, path))
 }
 
 /// DINOv2 ViT-L/14 with 4 registers, as the released checkpoints build it.

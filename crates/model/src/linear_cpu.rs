@@ -37,32 +37,15 @@ fn skinny(out: &mut [f32], x: &[f32], w: &[f32], [rows, n, k]: [usize; 3], accum
             for r in 0..rows {
                 part[r * cols..(r + 1) * cols].copy_from_slice(&out[r * n + j0..r * n + j0 + cols]);
             }
-            // SAFETY: part is rows × cols (row-major), x rows × k (row-major); the rhs is the
-            // transpose of weight rows j0..j0 + cols: element (kk, j) at w[(j0 + j)·k + kk],
-            // inside the (n, k) weight.
-            unsafe {
-                gemm::gemm(
-                    rows,
-                    cols,
-                    k,
-                    part.as_mut_ptr(),
-                    1,
-                    cols as isize,
-                    accumulate,
-                    x.as_ptr(),
-                    1,
-                    k as isize,
-                    w.as_ptr().add(j0 * k),
-                    k as isize,
-                    1,
-                    1.0,
-                    1.0,
-                    false,
-                    false,
-                    false,
-                    gemm::Parallelism::None,
-                );
-            }
+            product_into(
+                &mut part,
+                cols,
+                x,
+                &w[j0 * k..(j0 + cols) * k],
+                [rows, cols, k],
+                accumulate,
+                gemm::Parallelism::None,
+            );
             part
         })
         .collect();
@@ -72,6 +55,46 @@ fn skinny(out: &mut [f32], x: &[f32], w: &[f32], [rows, n, k]: [usize; 3], accum
         for r in 0..rows {
             out[r * n + j0..r * n + j0 + cols].copy_from_slice(&part[r * cols..(r + 1) * cols]);
         }
+    }
+}
+
+/// `out (rows × cols, row stride `stride`) (+)= x (rows × k) · wᵀ` for the weight rows `w`
+/// (cols × k), all row-major; rows, cols and k at least 1.
+fn product_into(
+    out: &mut [f32],
+    stride: usize,
+    x: &[f32],
+    w: &[f32],
+    [rows, cols, k]: [usize; 3],
+    accumulate: bool,
+    parallelism: gemm::Parallelism,
+) {
+    assert!(rows > 0 && cols > 0 && k > 0 && stride >= cols);
+    assert!(out.len() >= (rows - 1) * stride + cols && x.len() >= rows * k && w.len() >= cols * k);
+    // SAFETY: the bounds just checked: dst element (r, j) at r·stride + j, lhs (r, kk) at
+    // r·k + kk, and the rhs wᵀ has element (kk, j) at w[j·k + kk].
+    unsafe {
+        gemm::gemm(
+            rows,
+            cols,
+            k,
+            out.as_mut_ptr(),
+            1,
+            stride as isize,
+            accumulate,
+            x.as_ptr(),
+            1,
+            k as isize,
+            w.as_ptr(),
+            k as isize,
+            1,
+            1.0,
+            1.0,
+            false,
+            false,
+            false,
+            parallelism,
+        );
     }
 }
 
@@ -102,32 +125,15 @@ fn product(
     if rows > 0 && rows <= SKINNY_ROWS && n > 0 && k > 0 {
         skinny(&mut out, x, w, [rows, n, k], bias.is_some());
     } else if rows > 0 && n > 0 && k > 0 {
-        let parallelism = gemm_parallelism();
-        // SAFETY: out is rows × n (row-major), x rows × k (row-major), and the rhs is Wᵀ:
-        // element (kk, j) at w[j·k + kk], inside the (n, k) weight.
-        unsafe {
-            gemm::gemm(
-                rows,
-                n,
-                k,
-                out.as_mut_ptr(),
-                1,
-                n as isize,
-                bias.is_some(),
-                x.as_ptr(),
-                1,
-                k as isize,
-                w.as_ptr(),
-                k as isize,
-                1,
-                1.0,
-                1.0,
-                false,
-                false,
-                false,
-                parallelism,
-            );
-        }
+        product_into(
+            &mut out,
+            n,
+            x,
+            w,
+            [rows, n, k],
+            bias.is_some(),
+            gemm_parallelism(),
+        );
     }
     let mut dims = x_dims.to_vec();
     if let Some(last) = dims.last_mut() {

@@ -6,7 +6,7 @@ mod common;
 
 use common::*;
 
-use candle_core::{DType, Device, Tensor};
+use candle_core::{Device, Tensor};
 use geoff3d_model::runner::{inputs_from_named, load_network, run_traced};
 use geoff3d_model::ModelConfig;
 use std::collections::HashMap;
@@ -54,38 +54,14 @@ fn check_case(model_dir: &str, case_dir: &str) -> usize {
             .map(|&v| v != 0.0)
             .collect()
     });
-    let mut failures = Vec::new();
-    let mut names: Vec<&String> = reference.keys().collect();
-    names.sort();
-    for name in names {
-        let want = reference[name].to_dtype(DType::F32).unwrap();
-        let Some(have) = got.get(name) else {
-            failures.push(format!("{name}: not produced"));
-            continue;
-        };
-        if have.dims() != want.dims() {
-            failures.push(format!(
-                "{name}: shape {:?}, reference {:?}",
-                have.dims(),
-                want.dims()
-            ));
-            continue;
+    // The pose-injection output of unposed views is discarded by the reference; compare
+    // posed views only.
+    let failures = parity_failures(&reference, &got, |name, have, want| {
+        match (name.starts_with("pose_inject_"), &pose_mask) {
+            (true, Some(m)) => (select_views(&have, m), select_views(&want, m)),
+            _ => (have, want),
         }
-        // The pose-injection output of unposed views is discarded by the reference; compare
-        // posed views only.
-        let (have, want) = match (name.starts_with("pose_inject_"), &pose_mask) {
-            (true, Some(m)) => (select_views(have, m), select_views(&want, m)),
-            _ => (have.clone(), want),
-        };
-        let scale = max_abs(&want);
-        let err = max_abs(&(have - &want).unwrap());
-        let rel = err / scale.max(1e-12);
-        if err.is_nan() || err > 1e-4 * scale + 1e-7 {
-            failures.push(format!(
-                "{name}: max|Δ| {err:.3e}, max|ref| {scale:.3e}, relative {rel:.3e}"
-            ));
-        }
-    }
+    });
     assert!(
         failures.is_empty(),
         "{model_dir}/{case_dir}: {} of {} tensors differ:\n{}",

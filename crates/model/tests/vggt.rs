@@ -7,7 +7,7 @@
 mod common;
 
 use candle_core::{DType, Device, Tensor};
-use common::max_abs;
+use common::parity_failures;
 use geoff3d_model::family::{load_any, vggt_manifest, AnyConfig, AnyNetwork};
 use geoff3d_model::params::parse_manifest;
 use geoff3d_model::runner::inputs_from_named;
@@ -47,32 +47,7 @@ fn check_case(case: &str) -> usize {
     let inputs = inputs_from_named(&load(&dir.join("inputs.safetensors"))).unwrap();
     let got = net.run_traced(&inputs).unwrap();
     let reference = load(&dir.join("outputs.safetensors"));
-    let mut names: Vec<&String> = reference.keys().collect();
-    names.sort();
-    let mut failures = Vec::new();
-    for name in names {
-        let want = reference[name].to_dtype(DType::F32).unwrap();
-        let Some(have) = got.get(name) else {
-            failures.push(format!("{name}: not produced"));
-            continue;
-        };
-        if have.dims() != want.dims() {
-            failures.push(format!(
-                "{name}: shape {:?}, reference {:?}",
-                have.dims(),
-                want.dims()
-            ));
-            continue;
-        }
-        let scale = max_abs(&want);
-        let err = max_abs(&(have - &want).unwrap());
-        if err.is_nan() || err > 1e-4 * scale + 1e-7 {
-            failures.push(format!(
-                "{name}: max|Δ| {err:.3e}, max|ref| {scale:.3e}, relative {:.3e}",
-                err / scale.max(1e-12)
-            ));
-        }
-    }
+    let failures = parity_failures(&reference, &got, |_, have, want| (have, want));
     assert!(
         failures.is_empty(),
         "vggt_tiny/{case}: {} of {} tensors differ:\n{}",

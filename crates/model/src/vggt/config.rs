@@ -1,22 +1,15 @@
 //! VGGT's sizes: the same JSON layout as the parity fixture's `config.json` (extra descriptive
 //! fields are ignored), and the preset of the released VGGT-1B.
 
-use crate::config::{vit_large, EncoderConfig};
+use crate::config::{read_config_file, vit_large, DecoderConfig, EncoderConfig};
 use crate::error::{ModelError, Result};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
-/// The aggregator: `depth` pairs of frame and global attention blocks with 2-D RoPE.
-#[derive(Clone, Debug, Serialize, Deserialize)]
-pub struct AggregatorConfig {
-    pub dim: usize,
-    pub depth: usize,
-    pub num_heads: usize,
-    pub mlp_hidden: usize,
-    /// Register tokens per frame, after the camera token.
-    pub num_register_tokens: usize,
-    pub rope_freq: f64,
-}
+/// The aggregator has the fields of Pi3's decoder (dim, heads, MLP width, register tokens,
+/// RoPE base); its `depth` counts pairs of a frame and a global attention block, and its
+/// registers follow a camera token.
+pub type AggregatorConfig = DecoderConfig;
 
 /// The camera head: a trunk of attention blocks over the frames' camera tokens, refined
 /// `num_iterations` times.
@@ -125,14 +118,7 @@ impl VggtConfig {
         if spec == "vggt" {
             return Ok(Self::full_size());
         }
-        let path = Path::new(spec);
-        if !path.exists() {
-            return Err(ModelError::UnknownPreset(spec.to_string()));
-        }
-        let text = std::fs::read_to_string(path).map_err(|source| ModelError::Io {
-            path: path.to_path_buf(),
-            source,
-        })?;
+        let (text, path) = read_config_file(spec)?;
         Self::from_json(&text, path)
     }
 
