@@ -1,7 +1,7 @@
 //! VGGT against the reference PyTorch code (tests/fixtures/vggt_tiny, made by
 //! scripts/make_vggt_fixtures.py): every tensor of each case's `outputs.safetensors`, final
 //! outputs and intermediates stage by stage, within max|port − ref| ≤ 1e-4 · max|ref|; and the
-//! full-size preset's parameters against the released model's state-dict manifest, built
+//! full-size preset's parameters against the official `VGGT()`'s state-dict manifest, built
 //! without allocating.
 
 mod common;
