@@ -2,6 +2,7 @@
 //! GeoFF3D) and VGGT ([`Vggt`]). `geoff3d weights` and the benchmarks take either through a
 //! preset or a config file; the config's `model` name says which family it is.
 
+use crate::config::read_config_file;
 use crate::config::ModelConfig;
 use crate::error::Result;
 use crate::network::{Inputs, Network};
@@ -9,7 +10,7 @@ use crate::params::{LoadReport, Params, ShapeRecorder, WeightFile};
 use crate::precision::Precision;
 use crate::runner::network_from_file;
 use crate::trace::Trace;
-use crate::vggt::config::names_vggt;
+use crate::vggt::config::is_vggt_name;
 use crate::vggt::network::vggt_from_file;
 use crate::vggt::{Heads, Vggt, VggtConfig};
 use candle_core::{Device, Tensor};
@@ -26,12 +27,24 @@ pub enum AnyConfig {
 }
 
 impl AnyConfig {
-    /// A preset (`pi3`, `pi3x`, `geoff3d`, `vggt`) or the path of a config JSON file.
+    /// A preset (`pi3`, `pi3x`, `geoff3d`, `vggt`) or the path of a config JSON file, read
+    /// once; its `model` name says the family.
     pub fn from_preset_or_file(spec: &str) -> Result<Self> {
-        if names_vggt(spec) {
-            return Ok(Self::Vggt(VggtConfig::from_preset_or_file(spec)?));
+        if let Some(cfg) = Self::preset(spec) {
+            return Ok(cfg);
         }
-        Ok(Self::Pi3(ModelConfig::from_preset_or_file(spec)?))
+        let (text, path) = read_config_file(spec)?;
+        #[derive(serde::Deserialize)]
+        struct Named {
+            model: String,
+        }
+        // A file without a readable name is left to the Pi3 family's parser to report.
+        let vggt = serde_json::from_str::<Named>(&text).is_ok_and(|n| is_vggt_name(&n.model));
+        Ok(if vggt {
+            Self::Vggt(VggtConfig::from_json(&text, path)?)
+        } else {
+            Self::Pi3(ModelConfig::from_json(&text, path)?)
+        })
     }
 
     /// The full preset of a network name, if it is one.

@@ -47,24 +47,9 @@ pub struct VggtConfig {
     pub dpt: DptConfig,
 }
 
-/// Whether a config name or JSON file describes a VGGT network: the preset `vggt`, or a JSON
-/// whose `model` starts with `vggt`.
-pub fn names_vggt(spec: &str) -> bool {
-    if spec == "vggt" {
-        return true;
-    }
-    let path = Path::new(spec);
-    if !path.is_file() {
-        return false;
-    }
-    #[derive(Deserialize)]
-    struct Named {
-        model: String,
-    }
-    std::fs::read_to_string(path)
-        .ok()
-        .and_then(|t| serde_json::from_str::<Named>(&t).ok())
-        .is_some_and(|n| n.model.to_ascii_lowercase().starts_with("vggt"))
+/// Whether a config's `model` name is a VGGT one (`vggt…`).
+pub fn is_vggt_name(model: &str) -> bool {
+    model.to_ascii_lowercase().starts_with("vggt")
 }
 
 impl VggtConfig {
@@ -125,7 +110,7 @@ impl VggtConfig {
     /// Check the sizes the code relies on, so a bad config fails with a message instead of a
     /// shape error deep in a forward pass.
     pub fn validate(&self) -> std::result::Result<(), String> {
-        if !self.model.to_ascii_lowercase().starts_with("vggt") {
+        if !is_vggt_name(&self.model) {
             return Err(format!(
                 "model name '{}' does not start with vggt",
                 self.model
@@ -194,6 +179,6 @@ mod tests {
         let mut c = full;
         c.aggregator.num_heads = 512;
         assert!(c.validate().unwrap_err().contains("multiple of 4"));
-        assert!(names_vggt("vggt") && !names_vggt("pi3x"));
+        assert!(is_vggt_name("VGGT_tiny") && !is_vggt_name("pi3x"));
     }
 }
