@@ -2,8 +2,8 @@
 # The port against the reference PyTorch Pi3 / Pi3X / VGGT, case by case, in one run on one machine
 # (see docs/benchmarks-model.md). For each variant the reference's random-initialised state
 # dict is written once as a safetensors checkpoint, and both runtimes load that same file;
-# each case then runs in a fresh process per runtime (reference first, port right after), so
-# every peak RSS belongs to one case. Prints one table with the CPU's name.
+# each case then runs in a fresh process per runtime (one right after the other, the order
+# alternating from pair to pair), so every peak RSS belongs to one case. Prints one table with the CPU's name.
 #
 #   scripts/bench_model_vs_torch.sh                  # every case
 #   scripts/bench_model_vs_torch.sh pi3_n2 pi3x_n2   # only these
@@ -14,7 +14,8 @@
 #   VGGT_SOURCE  a checkout of github.com/facebookresearch/vggt (default: cloned into BENCH_DIR,
 #                without its example images and videos)
 #   THREADS      threads for both runtimes (default 2)
-#   PAIRS        alternating reference/port runs per case (default 2)
+#   PAIRS        pairs of reference and port runs per case (default 2; odd pairs run the
+#                reference first, even pairs the port first)
 # Needs python3 with venv, git and network access on the first run (PyPI, GitHub).
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -81,8 +82,9 @@ checkpoint() {
 echo "# $(date -u +%Y-%m-%dT%H:%M:%SZ), $(nproc) CPUs: $(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | sed 's/^ //'), $threads threads, f32, torch $("$python" -c 'import torch; print(torch.__version__)')"
 echo
 # The machine's speed drifts within minutes (a shared virtual machine), so each case runs in
-# PAIRS alternating pairs (reference, then port) and the table gives the median over the pairs
-# of each runtime's own median, with every pair's two figures beside it.
+# PAIRS pairs (reference then port, then port then reference, ...) and the table gives the
+# median over the pairs of each runtime's own median, with every pair's two figures beside it
+# (reference / port, whichever ran first).
 pairs="${PAIRS:-2}"
 # The median of the numbers given (mean of the two middle ones for an even count).
 median() { "$python" -c "import statistics,sys; print(statistics.median(float(x) for x in sys.argv[1:]))" "$@"; }
@@ -92,16 +94,31 @@ echo "|---|---:|---:|---:|---|---:|---:|---|"
 for case in "${cases[@]}"; do
     before=$(cut -d' ' -f1 /proc/loadavg)
     ref_runs=() port_runs=() detail=()
-    for _ in $(seq "$pairs"); do
+    for pair in $(seq "$pairs"); do
+        # Odd pairs run the reference first, even pairs the port first, so that neither
+        # runtime always follows the other's memory use (page cache, freed memory).
         if [[ "$case" == attn_* ]]; then
-            ref=$(reference_case "$case" "$source_dir" --threads "$threads")
-            out=$("$port" "$case")
-            port_s=$(sed -E 's/.*fused ([0-9.]+) s.*/\1/' <<<"$out")
+            run_ref() { ref=$(reference_case "$case" "$source_dir" --threads "$threads"); }
+            run_port() {
+                out=$("$port" "$case")
+                port_s=$(sed -E 's/.*fused ([0-9.]+) s.*/\1/' <<<"$out")
+            }
         else
             weights=$(checkpoint "${case%%_n*}")
-            ref=$(reference_case "$case" "$(source_of "$case")" --weights "$weights" --threads "$threads")
-            out=$("$port" "$case" --weights "$weights")
-            port_s=$(port_field "$out" "median")
+            run_ref() {
+                ref=$(reference_case "$case" "$(source_of "$case")" --weights "$weights" --threads "$threads")
+            }
+            run_port() {
+                out=$("$port" "$case" --weights "$weights")
+                port_s=$(port_field "$out" "median")
+            }
+        fi
+        if (( pair % 2 == 1 )); then
+            run_ref
+            run_port
+        else
+            run_port
+            run_ref
         fi
         port_rss=$(port_field "$out" "peak RSS")
         ref_s=$(json_field "$ref" median_s)

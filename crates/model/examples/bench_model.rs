@@ -149,25 +149,45 @@ fn linear_case(m: usize, k: usize, n: usize) {
 }
 
 /// One 3×3 convolution with replicate padding as the conv heads run it (B views of C × H × W
-/// to C_out channels), for the comparison with `scripts/conv3x3_peer.py`.
+/// to C_out channels), for the comparison with `scripts/conv3x3_peer.py`: the op as the
+/// networks run it, named by its kernel, and where that is the direct kernel the three `gemm`
+/// products too, in the same run.
 fn conv3x3_case([b, c, h, w]: [usize; 4], cout: usize) {
-    let x = Tensor::from_vec(uniform(b * c * h * w), (b, c, h, w), &Device::Cpu).expect("x");
-    let weight =
-        Tensor::from_vec(uniform(cout * 9 * c), (cout, 9 * c), &Device::Cpu).expect("weight");
-    let bias = Tensor::from_vec(uniform(cout), cout, &Device::Cpu).expect("bias");
-    let median = median_secs(7, || {
-        x.apply_op3_no_bwd(
-            &weight,
-            &bias,
-            &geoff3d_model::conv3x3_cpu::Conv3x3Cpu(geoff3d_model::conv3x3_cpu::Padding::Replicate),
-        )
-        .expect("conv3x3");
-    });
-    println!(
-        "| conv3x3_{b}x{c}x{h}x{w}x{cout} | median {:.2} ms | {:.1} GFLOP/s |",
-        median * 1e3,
-        2.0 * (b * cout * 9 * c * h * w) as f64 / median / 1e9
+    use geoff3d_model::conv3x3_cpu::{self, Conv3x3Cpu, Padding};
+    let (xs, ws, bs) = (uniform(b * c * h * w), uniform(cout * 9 * c), uniform(cout));
+    let x = Tensor::from_vec(xs.clone(), (b, c, h, w), &Device::Cpu).expect("x");
+    let weight = Tensor::from_vec(ws.clone(), (cout, 9 * c), &Device::Cpu).expect("weight");
+    let bias = Tensor::from_vec(bs.clone(), cout, &Device::Cpu).expect("bias");
+    let row = |kernel: &str, median: f64| {
+        println!(
+            "| conv3x3_{b}x{c}x{h}x{w}x{cout} ({kernel}) | median {:.2} ms | {:.1} GFLOP/s |",
+            median * 1e3,
+            2.0 * (b * cout * 9 * c * h * w) as f64 / median / 1e9
+        );
+    };
+    let kernel = conv3x3_cpu::kernel_name();
+    row(
+        kernel,
+        median_secs(7, || {
+            x.apply_op3_no_bwd(&weight, &bias, &Conv3x3Cpu(Padding::Replicate))
+                .expect("conv3x3");
+        }),
     );
+    if kernel != "products" {
+        row(
+            "products",
+            median_secs(7, || {
+                conv3x3_cpu::convolve_by_products(
+                    &xs,
+                    &ws,
+                    &bs,
+                    [b, c, h, w],
+                    cout,
+                    Padding::Replicate,
+                );
+            }),
+        );
+    }
 }
 
 /// The priors of the reference priors row: f = 0.9·W at the centre, 5° rotations, 0.5-unit

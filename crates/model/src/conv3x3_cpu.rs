@@ -1,6 +1,8 @@
 //! The CPU kernel of [`crate::layers::Conv3x3`]: a 3×3 convolution with replicate padding (the
 //! conv heads of Pi3X and GeoFF3D) or zero padding (VGGT's DPT heads) as three accumulating
-//! matrix products over shifted views of the padded input, with no im2col.
+//! matrix products over shifted views of the padded input, with no im2col. On x86-64 with AVX2
+//! and FMA but no AVX-512 the op runs [`crate::conv3x3_direct`] instead, a direct kernel that
+//! copies nothing but the padding.
 //!
 //! One view's input is padded and turned channels-last, (H + 2, W + 2, C), in a reused buffer,
 //! and its output is computed on the padded width: H rows of W + 2 columns, the last two of
@@ -72,18 +74,43 @@ impl CustomOp3 for Conv3x3Cpu {
                 l3.shape()
             );
         }
-        if h == 0 || w == 0 || c == 0 {
-            candle_core::bail!("conv3x3: empty input {:?}", l1.shape());
+        if h == 0 || w == 0 || c == 0 || cout == 0 {
+            candle_core::bail!(
+                "conv3x3: empty input {:?} or weight {:?}",
+                l1.shape(),
+                l2.shape()
+            );
         }
         let x = contiguous_f32(s1, l1, "conv3x3", "input")?;
         let weight = contiguous_f32(s2, l2, "conv3x3", "weight")?;
         let bias = contiguous_f32(s3, l3, "conv3x3", "bias")?;
-        let out = convolve(x, weight, bias, [b, c, h, w], cout, self.0);
+        let dims = [b, c, h, w];
+        #[cfg(target_arch = "x86_64")]
+        if crate::conv3x3_direct::preferred() {
+            if let Some(out) = crate::conv3x3_direct::convolve(x, weight, bias, dims, cout, self.0)
+            {
+                return Ok((CpuStorage::F32(out), Shape::from((b, cout, h, w))));
+            }
+        }
+        let out = convolve_by_products(x, weight, bias, dims, cout, self.0);
         Ok((CpuStorage::F32(out), Shape::from((b, cout, h, w))))
     }
 }
 
-fn convolve(
+/// Which kernel [`Conv3x3Cpu`] runs on this CPU: `"direct"` ([`crate::conv3x3_direct`]) or
+/// `"products"` (three `gemm` products, [`convolve_by_products`]).
+pub fn kernel_name() -> &'static str {
+    #[cfg(target_arch = "x86_64")]
+    if crate::conv3x3_direct::preferred() {
+        return "direct";
+    }
+    "products"
+}
+
+/// The convolution as three accumulating `gemm` products (what [`Conv3x3Cpu`] runs where the
+/// direct kernel is not preferred; public so that the model benchmark can time both): x
+/// (B, C, H, W), weight (C_out, 9·C) in (ky, kx, c) order, bias (C_out); output (B, C_out, H, W).
+pub fn convolve_by_products(
     x: &[f32],
     weight: &[f32],
     bias: &[f32],
@@ -230,43 +257,102 @@ mod tests {
             .collect()
     }
 
-    #[test]
-    fn equals_the_direct_sum_on_odd_shapes() {
-        for (dims, cout, padding) in [
-            ([2, 3, 5, 7], 4, Padding::Replicate),
-            ([1, 1, 1, 1], 1, Padding::Replicate),
-            ([3, 5, 1, 6], 2, Padding::Replicate),
-            ([1, 2, 9, 1], 3, Padding::Replicate),
-            ([2, 3, 5, 7], 4, Padding::Zeros),
-            ([1, 1, 1, 1], 1, Padding::Zeros),
-            ([3, 5, 1, 6], 2, Padding::Zeros),
-            ([1, 2, 9, 1], 3, Padding::Zeros),
-        ] {
-            let [b, c, h, w] = dims;
-            let x = values(b * c * h * w, 0.1);
-            let weight = values(cout * c * 9, 0.3);
-            let bias = values(cout, 0.7);
-            let w4 = candle_core::Tensor::from_vec(
-                weight.clone(),
-                (cout, c, 3, 3),
-                &candle_core::Device::Cpu,
-            )
-            .unwrap();
-            let taps_first: Vec<f32> = weight_taps_first(&w4)
-                .unwrap()
-                .flatten_all()
-                .unwrap()
-                .to_vec1()
+    /// Odd shapes for both kernels: one pixel, one row or column, widths on both sides of the
+    /// direct kernel's 16-pixel tile, output channel counts that leave every block size, input
+    /// channels over its 32-channel block (partial sums kept in the output).
+    const SHAPES: [([usize; 4], usize); 9] = [
+        ([2, 3, 5, 7], 4),
+        ([1, 1, 1, 1], 1),
+        ([3, 5, 1, 6], 2),
+        ([1, 2, 9, 1], 3),
+        ([1, 4, 3, 16], 13),
+        ([2, 3, 4, 17], 7),
+        ([1, 40, 3, 33], 11),
+        ([1, 70, 2, 9], 32),
+        ([2, 6, 6, 31], 6),
+    ];
+
+    /// A kernel under test: (x, weight, bias, dims, C_out, padding) → output.
+    type Kernel = fn(&[f32], &[f32], &[f32], [usize; 4], usize, Padding) -> Vec<f32>;
+
+    /// `kernel` against the f64 sum on every shape and both paddings.
+    fn check_against_direct_sum(kernel: Kernel, what: &str) {
+        for (dims, cout) in SHAPES {
+            for padding in [Padding::Replicate, Padding::Zeros] {
+                let [b, c, h, w] = dims;
+                let x = values(b * c * h * w, 0.1);
+                let weight = values(cout * c * 9, 0.3);
+                let bias = values(cout, 0.7);
+                let w4 = candle_core::Tensor::from_vec(
+                    weight.clone(),
+                    (cout, c, 3, 3),
+                    &candle_core::Device::Cpu,
+                )
                 .unwrap();
-            let got = convolve(&x, &taps_first, &bias, dims, cout, padding);
-            let want = direct(&x, &weight, &bias, dims, cout, padding);
-            assert_eq!(got.len(), want.len());
-            for (i, (g, e)) in got.iter().zip(&want).enumerate() {
-                assert!(
-                    (*g as f64 - e).abs() <= 1e-5 * (1.0 + e.abs()),
-                    "{dims:?} → {cout} ({padding:?}): element {i}: {g} vs {e}"
-                );
+                let taps_first: Vec<f32> = weight_taps_first(&w4)
+                    .unwrap()
+                    .flatten_all()
+                    .unwrap()
+                    .to_vec1()
+                    .unwrap();
+                let got = kernel(&x, &taps_first, &bias, dims, cout, padding);
+                let want = direct(&x, &weight, &bias, dims, cout, padding);
+                assert_eq!(got.len(), want.len());
+                for (i, (g, e)) in got.iter().zip(&want).enumerate() {
+                    let tol = 1e-6 * (1.0 + (9 * c) as f64).sqrt() * (1.0 + e.abs());
+                    assert!(
+                        (*g as f64 - e).abs() <= tol,
+                        "{what} {dims:?} → {cout} ({padding:?}): element {i}: {g} vs {e}"
+                    );
+                }
             }
         }
+    }
+
+    #[test]
+    fn products_equal_the_direct_sum_on_odd_shapes() {
+        check_against_direct_sum(convolve_by_products, "products");
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    fn direct_kernel_equals_the_direct_sum_on_odd_shapes() {
+        if !crate::conv3x3_direct::supported() {
+            eprintln!("no AVX2 and FMA on this CPU: the direct kernel is not used here");
+            return;
+        }
+        check_against_direct_sum(
+            |x, w, b, dims, cout, p| {
+                crate::conv3x3_direct::convolve(x, w, b, dims, cout, p).unwrap()
+            },
+            "direct kernel",
+        );
+    }
+
+    /// The same bits with one thread as with four (tiles are split over threads, never sums).
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    fn direct_kernel_does_not_depend_on_the_thread_count() {
+        if !crate::conv3x3_direct::supported() {
+            return;
+        }
+        let (dims, cout) = ([2, 70, 11, 37], 17);
+        let [b, c, h, w] = dims;
+        let x = values(b * c * h * w, 0.2);
+        let weight = values(cout * c * 9, 0.4);
+        let bias = values(cout, 0.9);
+        let run = |threads: usize| {
+            rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap()
+                .install(|| {
+                    crate::conv3x3_direct::convolve(&x, &weight, &bias, dims, cout, Padding::Zeros)
+                        .unwrap()
+                })
+        };
+        let one: Vec<u32> = run(1).iter().map(|v| v.to_bits()).collect();
+        let four: Vec<u32> = run(4).iter().map(|v| v.to_bits()).collect();
+        assert_eq!(one, four);
     }
 }

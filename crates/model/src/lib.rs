@@ -14,6 +14,8 @@ pub mod blocks;
 pub mod compare;
 pub mod config;
 pub mod conv3x3_cpu;
+#[cfg(target_arch = "x86_64")]
+pub mod conv3x3_direct;
 pub mod cpu_map;
 pub mod device;
 pub mod error;
