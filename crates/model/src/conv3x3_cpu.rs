@@ -30,6 +30,17 @@ pub enum Padding {
     Zeros,
 }
 
+impl Padding {
+    /// The input index that index `p` of a side padded by one (0..=n + 1, for a side of n)
+    /// repeats, or `None` where the padded side holds a zero.
+    pub fn source(self, p: usize, n: usize) -> Option<usize> {
+        match self {
+            Self::Zeros if p == 0 || p == n + 1 => None,
+            _ => Some(p.saturating_sub(1).min(n - 1)),
+        }
+    }
+}
+
 /// `conv3x3(x, weight) + bias` with padding of one, as a candle op on the CPU:
 /// x (B, C, H, W), weight (C_out, 9·C) in (ky, kx, c) order (see [`weight_taps_first`]), bias
 /// (C_out, 1) or (C_out); all f32 and contiguous. Output (B, C_out, H, W).
@@ -183,19 +194,14 @@ fn pad_channels_last(view: &[f32], padded: &mut [f32], [c, h, w]: [usize; 3], pa
         .par_chunks_exact_mut(pw * c)
         .enumerate()
         .for_each(|(py, dst_row)| {
-            let outside_rows = py == 0 || py == h + 1;
-            if padding == Padding::Zeros && outside_rows {
+            let Some(y) = padding.source(py, h) else {
                 dst_row.fill(0.0);
                 return;
-            }
-            let y = py.saturating_sub(1).min(h - 1);
+            };
             for ci in 0..c {
                 let src_row = &view[(ci * h + y) * w..(ci * h + y + 1) * w];
                 for (px, dst) in dst_row.chunks_exact_mut(c).enumerate() {
-                    dst[ci] = match padding {
-                        Padding::Zeros if px == 0 || px == w + 1 => 0.0,
-                        _ => src_row[px.saturating_sub(1).min(w - 1)],
-                    };
+                    dst[ci] = padding.source(px, w).map_or(0.0, |x| src_row[x]);
                 }
             }
         });

@@ -235,16 +235,14 @@ fn pad_channels_first(
         .for_each(|(plane, src)| {
             for py in 0..h + 2 {
                 let dst = &mut plane[py * pw..(py + 1) * pw];
-                if padding == Padding::Zeros && (py == 0 || py == h + 1) {
+                let Some(y) = padding.source(py, h) else {
                     dst.fill(0.0);
                     continue;
-                }
-                let row = &src[py.saturating_sub(1).min(h - 1) * w..][..w];
-                dst[1..=w].copy_from_slice(row);
-                (dst[0], dst[w + 1]) = match padding {
-                    Padding::Zeros => (0.0, 0.0),
-                    Padding::Replicate => (row[0], row[w - 1]),
                 };
+                let row = &src[y * w..][..w];
+                dst[1..=w].copy_from_slice(row);
+                let edge = |px| padding.source(px, w).map_or(0.0, |x| row[x]);
+                (dst[0], dst[w + 1]) = (edge(0), edge(w + 1));
             }
         });
 }
